@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 
 @dataclass
@@ -34,27 +34,30 @@ class Derivatives:
     diff_power: float
 
 
-@njit(cache=True, parallel=True)
+# The state updates are serial on purpose: an O(n) pass costs less than 1 % of a right-hand
+# side, and every parallel region is a barrier that, on a shared machine, waits for the
+# thread that lost its core (nine of them per RK4 step were the larger part of the loss of
+# two threads against one under contention).
+@njit(cache=True)
 def _axpy_flat(x, a, d):
-    """``x + a d`` over flat arrays, in one fused (threaded) pass."""
+    """``x + a d`` over flat arrays, in one fused pass."""
     out = np.empty_like(x)
-    for i in prange(x.size):
+    for i in range(x.size):
         out[i] = x[i] + a * d[i]
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _rk4_flat(x, w, k1, k2, k3, k4):
     """``x + w (k1 + 2 k2 + 2 k3 + k4)`` over flat arrays, one fused pass."""
     out = np.empty_like(x)
-    for i in prange(x.size):
+    for i in range(x.size):
         out[i] = x[i] + w * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return out
 
 
 def axpy(x, a, d):
-    """``x + a d`` for the state's (n, 2) or (n,) arrays (fused: no numpy temporaries, and
-    threaded like the pair loops, so the step's non-pair work scales too)."""
+    """``x + a d`` for the state's (n, 2) or (n,) arrays (fused: no numpy temporaries)."""
     return _axpy_flat(x.reshape(-1), a, d.reshape(-1)).reshape(x.shape)
 
 

@@ -1,13 +1,14 @@
 """Cell-linked-list neighbour search with periodic wrap per axis.
 
-Cells are at least one search radius wide, so the neighbours of a particle lie in its own cell
-and the 8 around it. Particles are sorted by cell (``cell_order``) so that the pair loops read
+Cells are at least half a search radius wide, so the neighbours of a particle lie in the 5 x 5
+cells around it (``CELLS_PER_RADIUS``). Particles are sorted by cell (``cell_order``) so that the pair loops read
 memory in order; the neighbour list is stored as fixed-width rows ``nbr[i, :count[i]]``.
 Periodic axes use the minimum-image convention, which needs the box to be wider than two
 search radii along that axis (checked in ``Box``).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,19 +74,38 @@ def minimum_image(d, length):
     return d
 
 
+# cells per search radius: cells of width >= radius / CELLS_PER_RADIUS, a stencil of
+# 2 CELLS_PER_RADIUS + 1 cells per axis. Two: the candidate area is (2.5 r)^2 instead of (3 r)^2
+# (30 % fewer distance tests than radius-wide cells), and a stencil column of 5 cells is one
+# contiguous range of the cell-sorted particles.
+CELLS_PER_RADIUS = 2
+
+
 @njit(cache=True)
-def _cell_grid(pos, radius, lo, lengths):
-    """Cell indices per particle. Periodic axes: ``floor(L / radius)`` cells spanning the box;
-    open axes: cells of width ``radius`` spanning the particles' bounding box."""
+def _grid_layout(pos, radius, lo, lengths):
+    """Per axis: number of cells, origin, cell width, stencil half-width and whether the
+    axis needs the minimum image (a periodic axis too short for the stencil: every cell of it
+    is visited once and the displacement is wrapped). Periodic axes: cells spanning the box;
+    open axes: cells spanning the particles' bounding box."""
     n = pos.shape[0]
     ncell = np.empty(2, np.int64)
     origin = np.empty(2)
     width = np.empty(2)
+    half = np.empty(2, np.int64)
+    wrap = np.zeros(2, np.bool_)
     for a in range(2):
         if lengths[a] > 0.0:
-            ncell[a] = max(1, int(lengths[a] / radius))
             origin[a] = lo[a]
-            width[a] = lengths[a] / ncell[a]
+            m = CELLS_PER_RADIUS
+            while m > 1 and int(m * lengths[a] / radius) < 2 * m + 1:
+                m -= 1
+            nc = int(m * lengths[a] / radius)
+            if nc < 2 * m + 1:  # the stencil would visit a cell twice
+                wrap[a] = True
+                nc = max(1, nc)
+            ncell[a] = nc
+            half[a] = m
+            width[a] = lengths[a] / nc
         else:
             mn = pos[0, a]
             mx = pos[0, a]
@@ -93,8 +113,17 @@ def _cell_grid(pos, radius, lo, lengths):
                 mn = min(mn, pos[i, a])
                 mx = max(mx, pos[i, a])
             origin[a] = mn
-            width[a] = radius
-            ncell[a] = max(1, int((mx - mn) / radius) + 1)
+            width[a] = radius / CELLS_PER_RADIUS
+            half[a] = CELLS_PER_RADIUS
+            ncell[a] = max(1, int((mx - mn) / width[a]) + 1)
+    return ncell, origin, width, half, wrap
+
+
+@njit(cache=True)
+def _cell_grid(pos, radius, lo, lengths):
+    """Cell index ``k0 * ncell[1] + k1`` of every particle, and the grid (``_grid_layout``)."""
+    n = pos.shape[0]
+    ncell, origin, width, half, wrap = _grid_layout(pos, radius, lo, lengths)
     cell = np.empty(n, np.int64)
     for i in range(n):
         k0 = int(np.floor((pos[i, 0] - origin[0]) / width[0]))
@@ -108,7 +137,7 @@ def _cell_grid(pos, radius, lo, lengths):
         else:
             k1 = min(max(k1, 0), ncell[1] - 1)
         cell[i] = k0 * ncell[1] + k1
-    return cell, ncell
+    return cell, ncell, half, wrap
 
 
 @njit(cache=True)
@@ -132,70 +161,134 @@ def _counting_sort(cell, ncells):
 @njit(cache=True)
 def cell_order(pos, radius, lo, lengths):
     """Permutation that sorts particles by cell (counting sort, stable)."""
-    cell, ncell = _cell_grid(pos, radius, lo, lengths)
+    cell, ncell, _, _ = _cell_grid(pos, radius, lo, lengths)
     return _counting_sort(cell, ncell[0] * ncell[1])[1]
+
+
+@njit(cache=True, inline="always")
+def _periodic_coordinate(x, lo, length):
+    """``x`` wrapped into ``[lo, lo + length)``; unchanged on an open axis (``length == 0``)."""
+    if length > 0.0:
+        return x - length * math.floor((x - lo) / length)
+    return x
 
 
 @njit(cache=True, parallel=True)
 def build_neighbour_list(pos, radius, lo, lengths, max_neighbours):
     """Fixed-width neighbour rows of every particle within ``radius`` (self excluded).
 
-    Returns ``(nbr, count, overflow)``; ``overflow`` is the largest count seen when a row did
-    not fit (the caller retries with wider rows), else 0.
+    The particles' coordinates are copied in cell order (wrapped into the box on periodic
+    axes), so a stencil column of cells is one contiguous range; a column that crosses a
+    periodic edge is split in two ranges and the far one shifted by the box length, so the
+    distance test needs no minimum-image branch (except on an axis too short for the stencil).
+    Returns ``(nbr, count, overflow)``; ``overflow`` is one more than the largest count seen
+    when a row filled up (the caller retries with wider rows), else 0.
     """
     n = pos.shape[0]
-    cell, ncell = _cell_grid(pos, radius, lo, lengths)
-    ncells = ncell[0] * ncell[1]
-    # cell start offsets of the particles sorted by cell
-    counts, order = _counting_sort(cell, ncells)
+    cell, ncell, half, wrap = _cell_grid(pos, radius, lo, lengths)
+    nx_cells = ncell[0]
+    ny_cells = ncell[1]
+    starts, order = _counting_sort(cell, nx_cells * ny_cells)
+    slot = np.empty(n, np.int64)  # slot[i]: position of particle i in cell order
+    for s in range(n):
+        slot[order[s]] = s
+    xs = np.empty(n)
+    ys = np.empty(n)
+    for s in range(n):
+        xs[s] = _periodic_coordinate(pos[order[s], 0], lo[0], lengths[0])
+        ys[s] = _periodic_coordinate(pos[order[s], 1], lo[1], lengths[1])
     nbr = np.empty((n, max_neighbours), np.int32)
     count = np.zeros(n, np.int32)
     r2max = radius * radius
-    # neighbour cell offsets; a periodic axis with fewer than 3 cells would visit a cell twice
-    off_lo = np.empty(2, np.int64)
-    off_hi = np.empty(2, np.int64)
-    for a in range(2):
-        if lengths[a] > 0.0 and ncell[a] < 3:
-            off_lo[a] = 0
-            off_hi[a] = ncell[a] - 1
-        else:
-            off_lo[a] = -1
-            off_hi[a] = 1
+    Lx = lengths[0]
+    Ly = lengths[1]
     raw = np.zeros(n, np.int64)
+    last = max_neighbours - 1
     for i in prange(n):
         ci = cell[i]
-        cx = ci // ncell[1]
-        cy = ci - cx * ncell[1]
-        xi = pos[i, 0]
-        yi = pos[i, 1]
+        si = slot[i]
+        cx = ci // ny_cells
+        cy = ci - cx * ny_cells
+        xi = _periodic_coordinate(pos[i, 0], lo[0], Lx)
+        yi = _periodic_coordinate(pos[i, 1], lo[1], Ly)
+        # stencil columns along x
+        if wrap[0]:
+            ox_lo, ox_hi = -cx, nx_cells - 1 - cx
+        else:
+            ox_lo, ox_hi = -half[0], half[0]
+        # up to two y ranges [y0, y1] with their shifts
+        if wrap[1]:
+            ya0, ya1, sa = 0, ny_cells - 1, 0.0
+            yb0, yb1, sb = 0, -1, 0.0
+        else:
+            ya0 = cy - half[1]
+            ya1 = cy + half[1]
+            sa = 0.0
+            yb0, yb1, sb = 0, -1, 0.0
+            if Ly > 0.0:
+                if ya0 < 0:
+                    yb0, yb1, sb = ya0 + ny_cells, ny_cells - 1, -Ly
+                    ya0 = 0
+                elif ya1 >= ny_cells:
+                    yb0, yb1, sb = 0, ya1 - ny_cells, Ly
+                    ya1 = ny_cells - 1
+            else:
+                ya0 = max(ya0, 0)
+                ya1 = min(ya1, ny_cells - 1)
         k = 0
-        for ox in range(off_lo[0], off_hi[0] + 1):
-            nx = cx + ox
-            if lengths[0] > 0.0:
-                nx = nx % ncell[0]
-            elif nx < 0 or nx >= ncell[0]:
+        for ox in range(ox_lo, ox_hi + 1):
+            kx = cx + ox
+            sx = 0.0
+            if Lx > 0.0:
+                if kx < 0:
+                    kx += nx_cells
+                    sx = -Lx
+                elif kx >= nx_cells:
+                    kx -= nx_cells
+                    sx = Lx
+                if wrap[0]:
+                    sx = 0.0
+            elif kx < 0 or kx >= nx_cells:
                 continue
-            for oy in range(off_lo[1], off_hi[1] + 1):
-                ny = cy + oy
-                if lengths[1] > 0.0:
-                    ny = ny % ncell[1]
-                elif ny < 0 or ny >= ncell[1]:
+            for part in range(2):
+                if part == 0:
+                    y0, y1, sy = ya0, ya1, sa
+                else:
+                    y0, y1, sy = yb0, yb1, sb
+                if y1 < y0:
                     continue
-                c = nx * ncell[1] + ny
-                for s in range(counts[c], counts[c + 1]):
-                    j = order[s]
-                    if j == i:
-                        continue
-                    dx = minimum_image(xi - pos[j, 0], lengths[0])
-                    dy = minimum_image(yi - pos[j, 1], lengths[1])
-                    if dx * dx + dy * dy < r2max:
-                        if k < max_neighbours:
-                            nbr[i, k] = j
-                        k += 1
+                base = kx * ny_cells
+                for s in range(starts[base + y0], starts[base + y1 + 1]):
+                    dx = xi - (xs[s] + sx)
+                    dy = yi - (ys[s] + sy)
+                    if wrap[0]:
+                        dx = minimum_image(dx, Lx)
+                    if wrap[1]:
+                        dy = minimum_image(dy, Ly)
+                    # branch-free compaction: the candidate is written at the next free slot
+                    # and kept only if it passes (a third do: a branch would mispredict often)
+                    nbr[i, min(k, last)] = order[s]
+                    k += np.int64(dx * dx + dy * dy < r2max) * np.int64(s != si)
         count[i] = min(k, max_neighbours)
         raw[i] = k
-    overflow = raw.max() if raw.max() > max_neighbours else 0
+    # a full row counts as overflow: its last slot took the later (rejected) candidates' writes
+    overflow = raw.max() + 1 if raw.max() >= max_neighbours else 0
     return nbr, count, overflow
+
+
+@njit(cache=True)
+def max_displacement(pos, ref, lengths):
+    """``max_i |r_i - ref_i|`` (minimum image on periodic axes): how far any particle has moved
+    since the neighbour list was built at ``ref``. A list built with search radius
+    ``r + skin`` holds every pair closer than ``r`` while this stays below ``skin / 2``."""
+    m2 = 0.0
+    for i in range(pos.shape[0]):
+        dx = minimum_image(pos[i, 0] - ref[i, 0], lengths[0])
+        dy = minimum_image(pos[i, 1] - ref[i, 1], lengths[1])
+        d2 = dx * dx + dy * dy
+        if d2 > m2:
+            m2 = d2
+    return math.sqrt(m2)
 
 
 def neighbour_list(pos, radius, box: Box, max_neighbours: int = 0):

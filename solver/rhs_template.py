@@ -384,7 +384,11 @@ def surface_and_shifting_terms(pos, vol, nbr, count, lengths, par, n_fluid, w_dx
             m0 += gx
             m1 += gy
             ratio = norm_w * kernel_shape(q) / w_dx
-            c = 1.0 + shift_r * ratio ** shift_n
+            if shift_n == 4.0:  # the usual exponent: two products instead of pow()
+                ratio2 = ratio * ratio
+                c = 1.0 + shift_r * ratio2 * ratio2
+            else:
+                c = 1.0 + shift_r * ratio ** shift_n
             s0 += c * gx
             s1 += c * gy
         div_r[i] = d

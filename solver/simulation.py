@@ -19,7 +19,7 @@ from solver.params import pair_parameters
 from solver.eos import LinearEOS, TaitEOS
 from solver.integrators import Derivatives, OdeState, RungeKutta4, SymplecticVerlet, integrator_from_name
 from solver.kernels import Kernel, WendlandC2
-from solver.neighbours import Box, cell_order, neighbour_list
+from solver.neighbours import Box, cell_order, max_displacement, neighbour_list
 from solver.physics import (
     ArtificialViscosity,
     AntuonoDiffusion,
@@ -35,11 +35,20 @@ from solver.physics import (
     scheme_from_name,
 )
 from solver.specialise import specialise
-from solver.threads import SERIAL_BELOW_PARTICLES, threads_for
+from solver.threads import SERIAL_BELOW_PARTICLES, ThreadTuner, available_cores, threads_for
 from solver.walls import MirrorWalls
 
 
 AUTO_THREADS_MIN_PARTICLES = SERIAL_BELOW_PARTICLES  # the default's threshold (solver.threads)
+
+
+# default neighbour-list skin (units of h): Taylor-Green res 80, RK4 at CFL 2 with delta+
+# shifting, the particles move up to 0.2 h per step; 0.3 h rebuilt 1.25 lists per step (15 % of
+# the run), 0.5 h 0.78 (10 %), 1.0 h 0.42 at 13 % more time per step (longer rows)
+DEFAULT_SKIN = 0.5
+# reorder the particles by cell after this many lazy list rebuilds: a reordering costs a
+# tenth of a rebuild (measured, Taylor-Green res 80), and particles leave their cell slowly
+REORDER_AFTER_REBUILDS = 4
 
 
 class SimulationUnstable(RuntimeError):
@@ -175,8 +184,9 @@ class Simulation:
       viscous_factor ``dt <= viscous_factor h^2 / nu`` (0.125, Morris et al. 1997)
       force_factor   ``dt <= force_factor sqrt(h / |f|)`` (0.25, Monaghan 1992)
       mass_init      scheme 1 only: 'plain' (m = rho V0) or 'volume-matrix' ([W] m = rho0)
-      skin           neighbour-list skin in units of h (lists are reused until a particle
-                     may have moved skin/2); 0 rebuilds the list at every right-hand side
+      skin           neighbour-list skin in units of h (a list serves every evaluation until a
+                     particle has moved skin/2 since it was built); 0 rebuilds the list at every
+                     evaluation; None: ``DEFAULT_SKIN``, less where a small periodic box needs it
       density_band   accepted rho/rho0 range; leaving it stops the run
       walls          ``MirrorWalls`` (mirror ghost particles) or None
       shifting       ``DeltaPlusShifting``, ``IteratedShifting`` or None (off)
@@ -193,7 +203,7 @@ class Simulation:
     def __init__(self, *, particles: Particles, box: Box, h: float, scheme="5", kernel: Kernel | None = None,
                  eos=None, viscosity=None, diffusion=None, body_force=None, integrator="rk4",
                  cfl=None, viscous_factor=0.125, force_factor=0.25, dt=None, mass_init="plain",
-                 skin=0.3, density_band=(0.5, 1.5), threads=None, walls=None, shifting=None,
+                 skin=None, density_band=(0.5, 1.5), threads=None, walls=None, shifting=None,
                  kernel_correction=None, momentum_projection=False):
         if not isinstance(particles, Particles):
             raise ValueError(f"particles: expected a Particles instance, got {type(particles).__name__}")
@@ -206,7 +216,8 @@ class Simulation:
             _real("cfl", cfl, "a finite CFL number")
         if dt is not None:
             _real("dt", dt, "a finite time step > 0")
-        _real("skin", skin, "a finite skin >= 0 (units of h)")
+        if skin is not None:
+            _real("skin", skin, "a finite skin >= 0 (units of h)")
         if not (isinstance(density_band, (tuple, list)) and len(density_band) == 2):
             raise ValueError(f"density_band: expected (low, high) in units of rho0, got {density_band!r}")
         lo_band = _real("density_band", density_band[0], "finite (low, high) with 0 < low < 1 < high")
@@ -258,7 +269,7 @@ class Simulation:
             raise ValueError(f"walls: expected MirrorWalls or None, got {walls!r}")
         if walls is not None and mass_init == "volume-matrix":
             raise ValueError("mass_init: 'volume-matrix' is not available with walls (ghost masses mirror the fluid)")
-        if skin < 0:
+        if skin is not None and skin < 0:
             raise ValueError(f"skin: must be >= 0 (units of h), got {skin!r}")
         self.particles = particles
         self.box = box
@@ -291,16 +302,26 @@ class Simulation:
         self.viscous_factor = float(viscous_factor)
         self.force_factor = float(force_factor)
         self.mass_init = mass_init
-        self.skin = float(skin) * self.h
         self.radius = self.kernel.radius(self.h)
+        if skin is None:  # the default, fitted into a periodic box too small for it
+            room = min([0.5 * box.length[a] for a in range(2) if box.periodic[a]] or [math.inf])
+            skin = max(0.0, min(DEFAULT_SKIN, 0.99 * (room - self.radius) / self.h))
+        self.skin = float(skin) * self.h
         box.check_radius(self.radius + self.skin)
         self.rho_band = (density_band[0] * eos.rho0, density_band[1] * eos.rho0)
         # default: the thread policy (solver.threads: one thread for small runs, never more
         # than the cores other processes leave free; measured crossover in its docstring)
+        # explicit threads: fixed; default: the policy's start, then a ThreadTuner keeps the
+        # count whose steps are fastest under the load of the moment (runs large enough to
+        # take threads at all)
+        self.thread_tuner = None
         if threads:
             self.threads = int(threads)
         else:
             self.threads = threads_for(particles.n)
+            most = min(available_cores(), numba.config.NUMBA_NUM_THREADS)
+            if particles.n >= SERIAL_BELOW_PARTICLES and most >= 2:
+                self.thread_tuner = ThreadTuner(self.threads, 1 if self.threads > 1 else most)
         if not 1 <= self.threads <= numba.config.NUMBA_NUM_THREADS:
             raise ValueError(f"threads: must be in [1, {numba.config.NUMBA_NUM_THREADS}], got {threads!r}")
         numba.set_num_threads(self.threads)
@@ -311,6 +332,11 @@ class Simulation:
         self.n_rhs = 0
         self.n_pairs = 0
         self.n_rebuilds = 0
+        self.n_stage_rebuilds = 0  # of n_rebuilds: made lazily, within a step (no reordering)
+        self._rebuilds_at_reorder = 0
+        # wall time spent keeping the neighbour list (builds, reorderings) and shifting
+        self.neighbour_time = 0.0
+        self.shift_time = 0.0
         self._setup_state()
         self.dt = float(dt) if dt is not None else self.stable_dt()
         if not (self.dt > 0 and math.isfinite(self.dt)):
@@ -412,6 +438,7 @@ class Simulation:
     def _build_neighbours(self, pos):
         """Neighbour rows over fluid + ghosts; the ghosts' sources are fixed until the next
         rebuild (their ghosts move with them, within the skin)."""
+        t0 = time.perf_counter()
         if self.walls is not None:
             self._ghost_sources = self.walls.select_sources(pos, self.radius + self.skin)
             pos = self.walls.extend_positions(self._ghost_sources, pos)
@@ -420,6 +447,7 @@ class Simulation:
         self._max_nbr = self.nbr.shape[1]
         self._pos_at_build = pos[: self.particles.n].copy()
         self.n_rebuilds += 1
+        self.neighbour_time += time.perf_counter() - t0
 
     def stable_dt(self):
         """``min(cfl h / c0, viscous_factor h^2 / nu, force_factor sqrt(h / |f|))``."""
@@ -435,8 +463,20 @@ class Simulation:
         return min(dts)
 
     # ---------------------------------------------------------------- fields and RHS
+    def _ensure_neighbours(self, pos):
+        """Make the neighbour list valid at ``pos``: rebuilt (without reordering the particles)
+        when some particle has moved half the skin since the last build, or always with skin 0.
+        Every pair-loop input passes here (``_extended``), so no evaluation -- a Runge-Kutta
+        stage, a shifting iteration, a diagnostic -- reads a stale list, whatever the step
+        and the shift; the step-start rebuild (``_maybe_rebuild``) only makes this rare."""
+        if self.skin == 0.0 or max_displacement(pos, self._pos_at_build, self.lengths) >= 0.5 * self.skin:
+            self._build_neighbours(pos)
+            self.n_stage_rebuilds += 1
+
     def _extended(self, y: OdeState):
-        """Positions, velocities and masses of fluid + ghosts (the pair loops' j range)."""
+        """Positions, velocities and masses of fluid + ghosts (the pair loops' j range), with
+        a neighbour list valid at ``y``."""
+        self._ensure_neighbours(y.pos)
         if self.walls is None:
             return y.pos, y.vel, self.mass
         src, W = self._ghost_sources, self.walls
@@ -503,8 +543,6 @@ class Simulation:
         return pos_all, vel_all, rho, vol, mass_all, p, grad_rho
 
     def derivatives(self, y: OdeState) -> Derivatives:
-        if self.skin == 0.0:
-            self._build_neighbours(y.pos)
         inputs = self.pair_inputs(y)
         n, R = self.n, self.rhs
         acc = np.empty((n, 2))
@@ -531,24 +569,17 @@ class Simulation:
 
     # ---------------------------------------------------------------- time loop
     def _maybe_rebuild(self):
-        y = self.state
+        """At the start of a step: reorder the particles by cell (and rebuild) once
+        ``REORDER_AFTER_REBUILDS`` lists have been built since the last reordering, so that
+        the pair loops keep reading memory nearly in order. The lists themselves are rebuilt
+        lazily, by ``_ensure_neighbours``, at the first evaluation that needs it."""
         if self.skin == 0.0:
             return
-        disp = y.pos - self._pos_at_build
-        for a in range(2):
-            if self.lengths[a] > 0:
-                L = self.lengths[a]
-                disp[:, a] -= L * np.round(disp[:, a] / L)
-        moved = math.sqrt(float(np.max(np.einsum("ij,ij->i", disp, disp))))
-        vmax = math.sqrt(float(np.max(np.einsum("ij,ij->i", y.vel, y.vel))))
-        # 1.5: margin for the velocity change within one step; plus the largest shift
-        shift_cap = self.shifting.max_fraction * self.dx if self.shifting is not None else 0.0
-        if self.shifting is not None and self.shifting.iterations > 1:
-            shift_cap *= self.shifting.iterations
-        if moved + 1.5 * vmax * self.dt + shift_cap > 0.5 * self.skin:
+        if self.n_rebuilds - self._rebuilds_at_reorder >= REORDER_AFTER_REBUILDS:
             self._rebuild_and_reorder()
 
     def _rebuild_and_reorder(self):
+        t0 = time.perf_counter()
         y = self.state
         _wrap_periodic(y.pos, self.box)
         order = cell_order(y.pos, self.radius + self.skin, np.array(self.box.lo, float), self.lengths)
@@ -562,7 +593,9 @@ class Simulation:
         if d is not None:  # per-particle cached derivatives follow their particles
             self._integrator_cache["d"] = Derivatives(d.acc[order], None if d.dq is None else d.dq[order],
                                                       d.visc_power, d.diff_power)
+        self.neighbour_time += time.perf_counter() - t0  # the reordering (the build adds its own)
         self._build_neighbours(y.pos)
+        self._rebuilds_at_reorder = self.n_rebuilds
 
     def check(self):
         """Stop with a diagnosis if the state has gone bad (cheap: one pass over particles)."""
@@ -594,14 +627,26 @@ class Simulation:
             })
 
     def step(self):
+        t_start = time.perf_counter()
+        numba.set_num_threads(self.threads)  # another Simulation in this process may have changed it
         self._maybe_rebuild()
         previous = self.state
         self.state = self.integrator.step(self.derivatives, self.state, self.dt, self._integrator_cache)
         if self.shifting is not None:
+            t_shift = time.perf_counter()
             self._shift()
-            self._integrator_cache.clear()  # the cached derivatives belong to unshifted positions
+            self.shift_time += time.perf_counter() - t_shift
+            if self.shifting.correct:
+                # the Taylor-corrected shift leaves O(|dr|^2) in u, less than what reusing the
+                # pre-shift acceleration for the next kick, O(dt |dr| |grad a|), would add
+                self._integrator_cache.clear()
+            # without the correction the shift leaves O(|dr| |grad u|) in u, above that reuse:
+            # the next step's first kick takes the acceleration of the pre-shift positions
+            # (first same as last across the shift: 2 right-hand sides per symplectic step)
         self.step_count += 1
         self.time = self.step_count * self.dt  # no round-off accumulation over long runs
+        if self.thread_tuner is not None:
+            self.threads = self.thread_tuner.record(time.perf_counter() - t_start)
         try:
             self.check()
         except SimulationUnstable:

@@ -123,3 +123,80 @@ def threads_for(n_particles: int, jobs: int = 1, cores: int | None = None, measu
         free = cores - max(busy_cores_of_others(), _load_of_others())
         share = min(share, int(math.floor(free + FREE_CORE_SLACK)))
     return max(1, min(share, int(max_threads)))
+
+
+class ThreadTuner:
+    """Picks, during a run, the thread count whose steps are fastest *now*: the only policy
+    that stays safe when the load changes under a run (another process starts on the shared
+    cores, where two threads can be several times slower than one).
+
+    The run is cut in epochs of about ``EPOCH_S`` seconds (at least ``MIN_EPOCH_STEPS``
+    steps). Each epoch's mean step time is the current count's estimate; after
+    ``probe_interval`` epochs the other count runs a probe of a quarter epoch, and the faster
+    (by more than ``SWITCH_MARGIN``) is kept. A probe that loses doubles the interval (up to
+    ``MAX_PROBE_INTERVAL`` epochs), so on a steady machine the losing count costs at most
+    ``log2`` of the run's epochs; a probe that wins resets it. The first step (compilation,
+    cache loading) is not timed. The thread count never changes a run's numbers (the pair
+    loops are gathers), only its wall time.
+    """
+
+    EPOCH_S = 0.25
+    MIN_EPOCH_STEPS = 4
+    SWITCH_MARGIN = 0.05
+    MAX_PROBE_INTERVAL = 64
+
+    def __init__(self, start: int, other: int):
+        if start == other or min(start, other) < 1:
+            raise ValueError(f"ThreadTuner: need two different thread counts >= 1, got {start}, {other}")
+        self.current = int(start)
+        self.other = int(other)
+        self.estimate = {}  # thread count -> seconds per step of its latest epoch
+        self.steps_at = {self.current: 0, self.other: 0}
+        self.probe_interval = 1
+        self._epochs_since_probe = 0
+        self._probing = False
+        self._epoch_steps = self.MIN_EPOCH_STEPS
+        self._n = 0
+        self._t = 0.0
+        self._skipped_first = False
+        self.switches = 0
+
+    def record(self, seconds: float) -> int:
+        """Account one step's wall time; returns the thread count for the next step."""
+        if not self._skipped_first:
+            self._skipped_first = True
+            return self.current
+        self.steps_at[self.current] += 1
+        self._n += 1
+        self._t += seconds
+        if self._n < self._epoch_steps:
+            return self.current
+        per_step = self._t / self._n
+        self._epoch_steps = max(self.MIN_EPOCH_STEPS, int(self.EPOCH_S / max(per_step, 1e-9)))
+        self._n, self._t = 0, 0.0
+        self.estimate[self.current] = per_step
+        if self._probing:  # a probe epoch of `current` (the challenger) just ended
+            self._probing = False
+            champion = self.other
+            if per_step < (1.0 - self.SWITCH_MARGIN) * self.estimate[champion]:
+                self.probe_interval = 1  # the challenger wins: keep it, probe soon
+            else:
+                self.probe_interval = min(2 * self.probe_interval, self.MAX_PROBE_INTERVAL)
+                self.current, self.other = champion, self.current
+            if self.current != champion:
+                self.switches += 1
+            self._epochs_since_probe = 0
+            return self.current
+        self._epochs_since_probe += 1
+        if self._epochs_since_probe >= self.probe_interval:
+            self._probing = True
+            self.current, self.other = self.other, self.current
+            # a probe is a quarter epoch: enough steps to time, few at a count that may be slow
+            self._epoch_steps = max(self.MIN_EPOCH_STEPS, self._epoch_steps // 4)
+        return self.current
+
+    def summary(self) -> str:
+        """e.g. "2 threads 812 steps, 1 thread 64 steps; 1 switch"."""
+        parts = [f"{k} thread{'s' if k > 1 else ''} {v} steps"
+                 for k, v in sorted(self.steps_at.items(), key=lambda kv: -kv[1])]
+        return ", ".join(parts) + f"; {self.switches} switch{'es' if self.switches != 1 else ''}"

@@ -119,7 +119,8 @@ RUN_OPTIONS: tuple[Option, ...] = (
            choices=WALL_CHOICES),
     Option("perturbation", 0.0, float, "random lattice perturbation as a fraction of dx", low=0.0, high=0.5),
     Option("seed", 0, int, "seed of the lattice perturbation", low=0, high=2**31 - 1),
-    Option("skin", 0.3, float, "neighbour-list skin in units of h (0: rebuild every right-hand side)", low=0.0, high=2.0),
+    Option("skin", None, float, "neighbour-list skin in units of h (default: the solver's, 0.5, less in a small "
+           "periodic box; 0: rebuild at every evaluation)", low=0.0, high=2.0),
     Option("threads", None, int, "Numba threads (default: the thread policy, solver.threads: 1 below 1000 particles, else the free cores)", low=1, high=1024),
     Option("snapshots", 0, int, "particle snapshots (positions, velocity, pressure, density, free-surface flag) "
            "at this many equally spaced output times; also written as VTK (.vtu) next to --out", low=0, high=10000),
@@ -349,7 +350,7 @@ def estimate_cost(case, config: "RunConfig") -> RunCost:
     dt = min(dts) if dts else math.inf
     interval = config.t_end / config.n_outputs
     steps = config.n_outputs * max(1, math.ceil(interval / dt)) if math.isfinite(dt) and dt > 0 else 0
-    reach = (kernel.support + config.skin) * config.hdx
+    reach = (kernel.support + (0.5 if config.skin is None else config.skin)) * config.hdx
     width = int(1.25 * math.pi * reach * reach) + 8
     memory = n * (BYTES_BASE + BYTES_PER_SLOT * width)
     rhs = 4 if config.integrator == "rk4" else 2

@@ -191,6 +191,8 @@ def run_case(case: Case, config: RunConfig, progress=None, checkpoint=None) -> x
         n_neighbour_rebuilds=int(sim.n_rebuilds),
         dt=float(sim.dt),
         **provenance(sim.threads),
+        thread_tuning=(sim.thread_tuner.summary() if sim.thread_tuner is not None
+                       else f"fixed at {sim.threads} thread{'s' if sim.threads > 1 else ''}"),
         **code_key(getattr(case, "source_file", case.name)),
     )
     return ds

@@ -144,3 +144,51 @@ def test_a_loaded_machine_by_the_load_average_is_not_used(monkeypatch):
     assert T.threads_for(10**5, cores=2, max_threads=2) == 1
     monkeypatch.setattr(T.os, "getloadavg", lambda: (1.1, 1.0, 1.0))  # this process alone
     assert T.threads_for(10**5, cores=2, max_threads=2) == 2
+
+
+def _tuned_steps(tuner, seconds_per_step_of, n_steps):
+    """Drive a ThreadTuner with a synthetic machine: ``seconds_per_step_of(step, threads)``."""
+    for s in range(n_steps):
+        tuner.record(seconds_per_step_of(s, tuner.current))
+    return tuner
+
+
+def test_thread_tuner_leaves_two_threads_when_they_are_slower():
+    from solver.threads import ThreadTuner
+
+    # contended machine: two threads 2.5x slower than one (measured 1.7-3.7x, module docstring)
+    t = _tuned_steps(ThreadTuner(2, 1), lambda s, k: 0.01 if k == 1 else 0.025, 4000)
+    assert t.current == 1
+    # the probes of the losing count back off: at most ~log2 of the epochs are spent there
+    assert t.steps_at[2] < 0.03 * 4000, t.summary()
+
+
+def test_thread_tuner_keeps_the_faster_count_and_follows_a_load_change():
+    from solver.threads import ThreadTuner
+
+    quiet = lambda s, k: 0.01 / (1.7 if k == 2 else 1.0)  # noqa: E731
+    t = _tuned_steps(ThreadTuner(1, 2), quiet, 2000)
+    assert t.current == 2 and t.steps_at[2] > 0.9 * 2000, t.summary()
+    # a competing process arrives at step 2000: two threads become 3x slower than one
+    loaded = lambda s, k: quiet(s, k) if s < 2000 else (0.01 if k == 1 else 0.03)  # noqa: E731
+    t = _tuned_steps(ThreadTuner(1, 2), loaded, 6000)
+    assert t.current == 1, t.summary()
+
+
+def test_default_threads_are_tuned_and_explicit_threads_fixed():
+    from sphverify.cases import load_case
+    from sphverify.config import RunConfig
+    from sphverify.runner import build_simulation
+
+    case = load_case("taylor-green")
+
+    def sim(resolution, threads):
+        return build_simulation(case, RunConfig.build(case, resolution=resolution, threads=threads))
+
+    assert sim(16, None).thread_tuner is None  # below the crossover: one thread, never tuned
+    fixed = sim(32, 1)
+    assert fixed.thread_tuner is None and fixed.threads == 1
+    assert 32 * 32 >= T.SERIAL_BELOW_PARTICLES
+    if min(numba.config.NUMBA_NUM_THREADS, T.available_cores()) >= 2:
+        tuned = sim(32, None)
+        assert tuned.thread_tuner is not None and {tuned.threads, tuned.thread_tuner.other} == {1, 2}

@@ -180,9 +180,9 @@ def check_resolution_fits(config, length: float, name: str = "domain"):
 
     kernel = KERNELS[config.kernel]
     dx = 1.0 / config.resolution
-    reach = (kernel.support + config.skin) * config.hdx * dx
+    reach = (kernel.support + (config.skin or 0.0)) * config.hdx * dx
     if length <= 2.0 * reach:
-        n_min = math.floor(2.0 * (kernel.support + config.skin) * config.hdx / length) + 1
+        n_min = math.floor(2.0 * (kernel.support + (config.skin or 0.0)) * config.hdx / length) + 1
         raise ConfigError(
             f"--resolution: {config.resolution} is too small for the {name} of length {length:g} at "
             f"hdx {config.hdx:g} (kernel support plus skin must be below half of it); use >= {n_min}")

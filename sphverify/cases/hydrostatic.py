@@ -85,7 +85,7 @@ class HydrostaticColumn(Case):
             raise ConfigError("--eos: the hydrostatic reference is derived for the linear EOS; use --eos linear")
         from solver.kernels import KERNELS
 
-        reach = (KERNELS[config.kernel].support + config.skin) * config.hdx / config.resolution
+        reach = (KERNELS[config.kernel].support + (config.skin or 0.0)) * config.hdx / config.resolution
         if not config.side_walls and config.width <= 2 * reach:
             raise ConfigError(f"--width: {config.width:g} must exceed two kernel supports ({2 * reach:.3g}) "
                               "for the periodic tank; raise --resolution or --width")

@@ -164,7 +164,7 @@ class StandingWave(Case):
             raise ConfigError("--resolution: fewer than 6 particles over the depth")
         from solver.kernels import KERNELS
 
-        reach = (KERNELS[config.kernel].support + config.skin) * config.hdx / config.resolution
+        reach = (KERNELS[config.kernel].support + (config.skin or 0.0)) * config.hdx / config.resolution
         if self.wavelength <= 2 * reach:
             raise ConfigError("--resolution: the wavelength must exceed two kernel supports; raise it")
 
