@@ -84,9 +84,11 @@ long: $(LONG_STUDIES:%=reports/studies/%/combined.nc)
 report: $(STAMP)
 	$(SPHV) report
 
-## bench: performance benchmarks (cost per pair, particle-steps/s, thread scaling; work-precision
-## with Pareto front; cost of switched-off physics); writes reports/bench/ and reports/workprecision/
+## bench: performance benchmarks (the goals table: neighbour share, diffusion ratio, thread ratios
+## quiet and contended, cold start; cost per pair, particle-steps/s; work-precision with Pareto
+## front; cost of switched-off physics); writes reports/bench/ and reports/workprecision/
 bench: $(STAMP)
+	$(PY) -m sphverify.bench_goals --out reports/bench/goals.nc
 	$(PY) -m sphverify.bench --out reports/bench/solver_bench.nc
 	$(SPHV) workprecision --overwrite --out reports/workprecision/wp.nc --figure reports/workprecision/wp.png \
 		--physics-cost reports/workprecision/physics_cost.nc

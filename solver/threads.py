@@ -132,7 +132,7 @@ class ThreadTuner:
 
     The run is cut in epochs of about ``EPOCH_S`` seconds (at least ``MIN_EPOCH_STEPS``
     steps). Each epoch's mean step time is the current count's estimate; after
-    ``probe_interval`` epochs the other count runs a probe of a quarter epoch, and the faster
+    ``probe_interval`` epochs the other count runs a probe of an eighth of an epoch, and the faster
     (by more than ``SWITCH_MARGIN``) is kept. A probe that loses doubles the interval (up to
     ``MAX_PROBE_INTERVAL`` epochs), so on a steady machine the losing count costs at most
     ``log2`` of the run's epochs; a probe that wins resets it. The first step (compilation,
@@ -141,9 +141,10 @@ class ThreadTuner:
     """
 
     EPOCH_S = 0.25
-    MIN_EPOCH_STEPS = 4
+    MIN_EPOCH_STEPS = 2
     SWITCH_MARGIN = 0.05
-    MAX_PROBE_INTERVAL = 64
+    FIRST_PROBE_INTERVAL = 2
+    MAX_PROBE_INTERVAL = 128
 
     def __init__(self, start: int, other: int):
         if start == other or min(start, other) < 1:
@@ -152,7 +153,7 @@ class ThreadTuner:
         self.other = int(other)
         self.estimate = {}  # thread count -> seconds per step of its latest epoch
         self.steps_at = {self.current: 0, self.other: 0}
-        self.probe_interval = 1
+        self.probe_interval = self.FIRST_PROBE_INTERVAL
         self._epochs_since_probe = 0
         self._probing = False
         self._epoch_steps = self.MIN_EPOCH_STEPS
@@ -179,7 +180,7 @@ class ThreadTuner:
             self._probing = False
             champion = self.other
             if per_step < (1.0 - self.SWITCH_MARGIN) * self.estimate[champion]:
-                self.probe_interval = 1  # the challenger wins: keep it, probe soon
+                self.probe_interval = self.FIRST_PROBE_INTERVAL  # the challenger wins: keep it, probe soon
             else:
                 self.probe_interval = min(2 * self.probe_interval, self.MAX_PROBE_INTERVAL)
                 self.current, self.other = champion, self.current
@@ -191,8 +192,9 @@ class ThreadTuner:
         if self._epochs_since_probe >= self.probe_interval:
             self._probing = True
             self.current, self.other = self.other, self.current
-            # a probe is a quarter epoch: enough steps to time, few at a count that may be slow
-            self._epoch_steps = max(self.MIN_EPOCH_STEPS, self._epoch_steps // 4)
+            # a probe is an eighth of an epoch: enough steps to time, few at a count that may be
+            # slow (a probe of a count 3x slower costs a quarter epoch)
+            self._epoch_steps = max(self.MIN_EPOCH_STEPS, self._epoch_steps // 8)
         return self.current
 
     def summary(self) -> str:
