@@ -164,16 +164,22 @@ _EXTRA_PAIR_PASSES = {"summation": 1, "volume-summation": 1, "volume-shepard": 2
 
 
 def _pairs_at_start(case, cfg):
-    """(pair visits of one right-hand side at t = 0, particles) of the run ``cfg``: the
-    load-independent cost of one RHS = pairs inside the kernel support x pair-loop passes
-    (the force loop, the density model's kernel sums, the renormalised-gradient pre-pass of
-    Antuono diffusion)."""
+    """(pair visits of one right-hand side, pair visits of one step's shifting, particles) of the
+    run ``cfg`` at t = 0: the load-independent cost of one RHS = pairs inside the kernel support
+    x pair-loop passes (the force loop, the density model's kernel sums, the renormalised-
+    gradient pre-pass of Antuono diffusion); of the shift, pairs x its passes per step."""
     from sphverify.runner import build_simulation
 
     sim = build_simulation(case, cfg.replace(case, threads=1))
     passes = 1 + _EXTRA_PAIR_PASSES.get(sim.scheme.density_model, 0)
     passes += int(sim.diffusion is not None and bool(getattr(sim.diffusion, "renormalised", False)))
-    return sim.count_pairs() * passes, sim.n
+    pairs = sim.count_pairs()
+    # shifting: one pass over the pairs per iteration per step (plus, with the Taylor
+    # correction, the gradient passes of the carried fields)
+    shift_passes = 0
+    if sim.shifting is not None:
+        shift_passes = sim.shifting.iterations + (len(sim.shift_gradients()) if sim.shifting.correct else 0)
+    return pairs * passes, pairs * shift_passes, sim.n
 
 
 def load_label(before, after, busy=None) -> str:
@@ -243,7 +249,7 @@ def run_workprecision(cases=DEFAULTS["cases"], schemes=DEFAULTS["schemes"], reso
     load_before = os.getloadavg()
     t_study = time.perf_counter()
     for idx, (case, cfg) in configs.items():
-        pairs, n = _pairs_at_start(case, cfg)
+        pairs, shift_pairs, n = _pairs_at_start(case, cfg)
         busy_others[idx] = busy_cores_of_others()
         cfg = cfg.replace(case, threads=threads_for(n))
         best = None
@@ -256,7 +262,7 @@ def run_workprecision(cases=DEFAULTS["cases"], schemes=DEFAULTS["schemes"], reso
         failure[idx] = ds.attrs["failure"] if ds.attrs["status"] != "ok" else ""
         run_t[idx], wall_t[idx] = ds.attrs["run_time_s"], ds.attrs["wall_time_s"]
         n_rhs[idx], n_threads[idx] = ds.attrs["n_rhs"], ds.attrs["threads"]
-        pair_work[idx] = float(ds.attrs["n_rhs"]) * pairs
+        pair_work[idx] = float(ds.attrs["n_rhs"]) * pairs + float(ds.attrs["n_steps"]) * shift_pairs
         n_part[idx], n_steps[idx] = ds.attrs["n_particles"], ds.attrs["n_steps"]
         err[idx] = _error_of(ds, case.name) if ds.attrs["status"] == "ok" else math.nan
         if progress:
@@ -288,7 +294,8 @@ def run_workprecision(cases=DEFAULTS["cases"], schemes=DEFAULTS["schemes"], reso
         {
             "error": (dims, err, {"long_name": "case error metric (see error_metric)"}),
             "pair_interactions": (dims, pair_work, {"long_name": "RHS evaluations x pairs in the support at t = 0 x "
-                                                                 "pair-loop passes per RHS (load-independent cost; "
+                                                                 "pair-loop passes per RHS, plus steps x pairs x "
+                                                                 "shifting passes per step (load-independent cost; "
                                                                  "the front's cost)"}),
             "rhs_evaluations": (dims, n_rhs),
             "run_time_s": (dims, run_t, {"long_name": "wall time of the run loop (threads: see threads; load: see "
