@@ -78,6 +78,13 @@ class TaylorGreen(Case):
         k = 2.0 * math.pi / self.L
         return np.column_stack([-a * np.cos(k * x) * np.sin(k * y), a * np.sin(k * x) * np.cos(k * y)])
 
+    def velocity_error_l1(self, pos, vel, t, re) -> float:
+        """Relative L1 vector velocity error ``sum_i |u_i - u_exact(x_i, t)| / sum_i |u_exact|``
+        of particles at ``pos`` (N x 2) with velocities ``vel`` (the one formula: ``metrics``
+        and the peer benchmark, ``sphverify.peer``, both call it)."""
+        ue = self.exact_velocity(pos, t, re)
+        return float(np.hypot(*(vel - ue).T).sum() / np.hypot(*ue.T).sum())
+
     def exact_pressure(self, pos, t, re):
         x, y = pos[:, 0], pos[:, 1]
         k = 4.0 * math.pi / self.L
@@ -102,8 +109,7 @@ class TaylorGreen(Case):
     def metrics(self, sim, t, config):
         re = config.re
         pos, vel = sim.state.pos, sim.state.vel
-        ue = self.exact_velocity(pos, t, re)
-        err = np.hypot(*(vel - ue).T).sum() / np.hypot(*ue.T).sum()
+        err = self.velocity_error_l1(pos, vel, t, re)
         _, _, p = sim.fields(sim.state)
         pe = self.exact_pressure(pos, t, re)
         p_num = p - p.mean()

@@ -1,0 +1,619 @@
+"""Benchmark against a peer code: PySPH's own Taylor-Green example (EDAC scheme) against
+sphverify's solver at equal error.
+
+    python -m sphverify.peer --nx 30 40 50 --out reports/bench/peer.nc
+
+What it does, in order (all options are checked before any of it):
+
+1. PySPH is installed on demand into a venv of its own (``--peer-venv``, default
+   ``.cache/peer/venv``), never into the project's environment; a stamp file with the pinned
+   set lets later calls reuse it. Its compiled-code cache lives inside that venv too (the
+   peer processes get ``HOME=<venv>/home``), so nothing is written to the user's home.
+2. For each ``--nx`` the example ``pysph.examples.taylor_green`` runs with ``--scheme edac``,
+   its own defaults otherwise (h/dx 1, quintic spline, c0 = 10 U, its fixed dt), Re and final
+   time from ``--re`` / ``--t-end``, one thread, output only at t = 0 and at the end (PySPH
+   always writes the final time). A short run first warms PySPH's compile cache; the measured
+   run's log is checked for compilation and the result recorded as ``peer_cache_warm``.
+3. The final particles are read with PySPH's own loader (``pysph.solver.utils.load``) in the
+   peer venv and dumped to .npz; the error is computed here with the one formula of the case,
+   ``TaylorGreen.velocity_error_l1``.
+4. Ours runs through the sphverify CLI as a subprocess (``--ours``, one option string per
+   configuration), once short to warm Numba's cache, then measured.
+5. For each of our runs the peer's cost at the same error is found by log-log interpolation
+   of the peer's (error, time) points (bracketing resolutions preferred; extrapolation is
+   flagged), for solver-only and whole-process time; dataset to ``--out``, markdown table to
+   stdout.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import shlex
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sphverify.config import ConfigError
+
+PYSPH_VERSION = "1.0b2"
+# The set that builds PySPH 1.0b2 here (Python 3.11, measured 2026-12-16). PySPH 1.0b2's own
+# pyproject asks for numpy>=2 at build time and builds with Cython 3, so the older
+# "cython<3, numpy<2" recipe for PySPH 1.0a6 does not apply; these are the versions pip
+# resolved for its isolated build, pinned so that the build is repeatable, installed first and
+# then PySPH with --no-build-isolation --no-deps (the build and the run use the same numpy).
+# compyle and cyarray are PySPH's code generator and typed arrays; mako, Beaker, pytools are
+# compyle's; cyarray's generator runs during PySPH's build.
+PEER_PINS = (
+    "setuptools==84.2.1",
+    "wheel==0.48.0",
+    "packaging==26.4",
+    "Cython==3.3.2",
+    "numpy==2.4.6",
+    "mako==1.4.3",
+    "MarkupSafe==3.0.4",
+    "Beaker==1.14.1",
+    "pytools==2026.1.1",
+    "platformdirs==4.15.0",
+    "siphash24==1.9",
+    "typing-extensions==4.16.0",
+    "cyarray==1.2",
+    "compyle==0.9.1",
+)
+STAMP = "sphverify-peer-stamp.json"
+DEFAULT_VENV = Path(".cache/peer/venv")
+DEFAULT_WORK = Path(".cache/peer/work")
+DEFAULT_NX = (30, 40, 50)
+# PySPH's example hard-codes L = 1, U = 1 on the box [0, L]^2 with u = -U e^{bt} cos 2pi x
+# sin 2pi y, v = U e^{bt} sin 2pi x cos 2pi y (read from its source): the same domain, origin
+# and signs as sphverify's case. map_peer_state scales by L and U anyway, so a change of the
+# case's L or U stays correct.
+PYSPH_L = 1.0
+PYSPH_U = 1.0
+# our configurations (sphverify run options; --re, --t-end, --threads, --out are set here);
+# scheme 4 has no continuity equation, so no density diffusion
+COMMON = "--integrator rk4 --cfl 2 --hdx 2 --shifting delta-plus"
+DEFAULT_OURS = (
+    f"--scheme 5 --resolution 40 {COMMON} --diffusion antuono",
+    f"--scheme 4 --resolution 44 {COMMON}",
+)
+RESERVED = ("--out", "--re", "--t-end", "--threads", "--quiet", "--overwrite", "--checkpoint", "--resume")
+BIG_PFREQ = 10**9  # PySPH writes t = 0 and the final time regardless of --pfreq
+
+# the small program run in the peer venv: PySPH's example class with the given argv (its own
+# __main__ also runs its post_process, which plots with matplotlib: analysis, not the solver,
+# and not installed)
+PEER_RUN = "import sys\nfrom pysph.examples.taylor_green import TaylorGreen\nTaylorGreen().run(sys.argv[1:])\n"
+PEER_DUMP = """import sys, numpy as np
+from pysph.solver.utils import load
+d = load(sys.argv[1]); f = d['arrays']['fluid']; s = d['solver_data']
+np.savez(sys.argv[2], x=f.x, y=f.y, u=f.u, v=f.v, t=s['t'], dt=s['dt'], count=s['count'])
+"""
+
+
+class PeerError(Exception):
+    """A step of the benchmark that failed (one line, with where to look)."""
+
+
+# --------------------------------------------------------------------------------------------
+# The error and the interpolation (pure functions, tested without PySPH)
+
+
+def map_peer_state(x, y, u, v, t):
+    """PySPH's (x, y, u, v, t) in the case's units: positions by L, velocity by U, time by L/U."""
+    from sphverify.cases.taylor_green import CASE
+
+    ls, us = CASE.L / PYSPH_L, CASE.U / PYSPH_U
+    pos = np.column_stack([np.asarray(x, float), np.asarray(y, float)]) * ls
+    vel = np.column_stack([np.asarray(u, float), np.asarray(v, float)]) * us
+    return pos, vel, float(t) * ls / us
+
+
+def peer_velocity_error(x, y, u, v, t, re) -> float:
+    """The case's own metric (``TaylorGreen.velocity_error_l1``) of a PySPH state."""
+    from sphverify.cases.taylor_green import CASE
+
+    pos, vel, t = map_peer_state(x, y, u, v, t)
+    return CASE.velocity_error_l1(pos, vel, t, re)
+
+
+def loglog_interpolate(errors, costs, target):
+    """The cost at error ``target`` on the piecewise power law through the points (given in
+    order of resolution). A pair of neighbouring points whose errors bracket ``target`` is
+    preferred (the one with the smallest error span if several do); otherwise the power law of
+    the two points nearest in error is extended. Returns ``(cost, extrapolated, (i, j))``."""
+    e = np.asarray(errors, float)
+    c = np.asarray(costs, float)
+    if e.size < 2 or e.size != c.size:
+        raise ValueError("need at least two (error, cost) points")
+    if not (np.all(e > 0) and np.all(c > 0) and target > 0):
+        raise ValueError("errors, costs and target must be positive")
+    brackets = [(i, i + 1) for i in range(e.size - 1)
+                if min(e[i], e[i + 1]) <= target <= max(e[i], e[i + 1]) and e[i] != e[i + 1]]
+    extrapolated = not brackets
+    if brackets:
+        i, j = min(brackets, key=lambda p: abs(math.log(e[p[0]] / e[p[1]])))
+    else:
+        near = np.argsort(np.abs(np.log(e) - math.log(target)), kind="stable")
+        i, j = sorted(int(k) for k in near[:2])
+        if e[i] == e[j]:
+            raise ValueError("the two nearest points have the same error")
+    slope = math.log(c[j] / c[i]) / math.log(e[j] / e[i])
+    return float(c[i] * (target / e[i]) ** slope), extrapolated, (i, j)
+
+
+# --------------------------------------------------------------------------------------------
+# Options
+
+
+@dataclass
+class Options:
+    nx: tuple
+    t_end: float
+    re: float
+    peer_venv: Path
+    work: Path
+    ours: tuple
+    out: Path
+    overwrite: bool = False
+    skip_warm: bool = False
+    ours_args: tuple = ()
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="python -m sphverify.peer", description=__doc__.split("\n\n")[0],
+                                allow_abbrev=False)
+    p.add_argument("--nx", nargs="+", default=list(DEFAULT_NX), help="PySPH resolutions (particles per side; "
+                   f"default {' '.join(map(str, DEFAULT_NX))}; at least two)")
+    p.add_argument("--t-end", default="2", help="final time (default 2)")
+    p.add_argument("--re", default="100", help="Reynolds number (default 100)")
+    p.add_argument("--peer-venv", default=str(DEFAULT_VENV), help=f"PySPH's venv (default {DEFAULT_VENV})")
+    p.add_argument("--work", default=str(DEFAULT_WORK), help=f"folder of the runs' files (default {DEFAULT_WORK})")
+    p.add_argument("--ours", action="append", default=None, metavar="OPTIONS",
+                   help="one of our configurations as `sphverify run taylor-green` options (repeatable; "
+                   "default: " + " | ".join(DEFAULT_OURS) + ")")
+    p.add_argument("--out", default="reports/bench/peer.nc", help="output dataset (.nc)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument("--skip-warm", action="store_true", help="no warm-up runs (the cache state is still recorded)")
+    return p
+
+
+def _number(text, name, kind, low, high):
+    try:
+        value = kind(text)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}: {text!r} is not {'an integer' if kind is int else 'a number'}") from None
+    if not (isinstance(value, int) or math.isfinite(value)) or not (low <= value <= high):
+        raise ConfigError(f"{name}: {text!r} is out of range [{low}, {high}]")
+    return value
+
+
+def parse_options(argv) -> Options:
+    """Parse and check every option (raises ConfigError naming the option); creates nothing."""
+    parser = _parser()
+
+    def error(message):
+        raise ConfigError(message)
+
+    parser.error = error
+    a = parser.parse_args(argv)
+    nx = tuple(_number(v, "--nx", int, 8, 400) for v in a.nx)
+    if len(set(nx)) < 2:
+        raise ConfigError("--nx: give at least two different resolutions (the equal-error interpolation needs them)")
+    nx = tuple(sorted(set(nx)))
+    t_end = _number(a.t_end, "--t-end", float, 1e-3, 100.0)
+    if t_end <= 0:
+        raise ConfigError("--t-end: must be positive")
+    re_ = _number(a.re, "--re", float, 1.0, 1e6)
+    ours = tuple(a.ours) if a.ours else DEFAULT_OURS
+    ours_args = [_check_ours(spec, t_end, re_) for spec in ours]
+    for name, value in (("--peer-venv", a.peer_venv), ("--work", a.work)):
+        if not str(value).strip():
+            raise ConfigError(f"{name}: an empty path")
+        if Path(value).exists() and not Path(value).is_dir():
+            raise ConfigError(f"{name}: {value!r} exists and is not a folder")
+    from sphverify.io import check_output
+
+    out = check_output(a.out, "--out", (".nc",), overwrite=a.overwrite)
+    return Options(nx=nx, t_end=t_end, re=re_, peer_venv=Path(a.peer_venv), work=Path(a.work), ours=ours,
+                   out=out, overwrite=a.overwrite, skip_warm=a.skip_warm, ours_args=tuple(ours_args))
+
+
+def _check_ours(spec, t_end, re_):
+    """``spec`` split into arguments and checked by the CLI's own parser and RunConfig."""
+    from sphverify.cases import load_case
+    from sphverify.cli import RUN_FLAGS, _run_parser
+    from sphverify.config import RunConfig
+
+    try:
+        args = shlex.split(spec)
+    except ValueError as e:
+        raise ConfigError(f"--ours: {spec!r}: {e}") from None
+    if not args:
+        raise ConfigError("--ours: an empty configuration")
+    for a in args:
+        if a.split("=")[0] in RESERVED:
+            raise ConfigError(f"--ours: {spec!r}: {a.split('=')[0]} is set by the benchmark itself")
+    case = load_case("taylor-green")
+    parser = _run_parser(case)
+
+    def error(message):
+        raise ConfigError(f"--ours: {spec!r}: {message}")
+
+    parser.error = error
+    ns = parser.parse_args(["taylor-green", *args, "--out", "x.nc"])
+    values = {k: v for k, v in vars(ns).items() if k not in RUN_FLAGS and v is not None}
+    values.update(t_end=t_end, re=re_, threads=1)
+    try:
+        RunConfig.build(case, **values)
+    except ConfigError as e:
+        raise ConfigError(f"--ours: {spec!r}: {e}") from None
+    return args
+
+
+# --------------------------------------------------------------------------------------------
+# The peer venv
+
+
+def _python(venv: Path) -> Path:
+    return venv / "bin" / "python"
+
+
+def _stamp_wanted() -> dict:
+    return {"pysph": PYSPH_VERSION, "pins": list(PEER_PINS),
+            "python": ".".join(map(str, sys.version_info[:2]))}
+
+
+def peer_ready(venv: Path) -> bool:
+    stamp = venv / STAMP
+    try:
+        if json.loads(stamp.read_text()) != _stamp_wanted():
+            return False
+    except (OSError, ValueError):
+        return False
+    probe = subprocess.run([str(_python(venv)), "-c", "import pysph.examples.taylor_green"],
+                           capture_output=True, env=_peer_env(venv), timeout=300)
+    return probe.returncode == 0
+
+
+def ensure_peer(venv: Path, log=print) -> str:
+    """A working PySPH venv at ``venv`` (reused when its stamp matches); returns its version."""
+    venv = venv.absolute()
+    if peer_ready(venv):
+        return PYSPH_VERSION
+    venv.parent.mkdir(parents=True, exist_ok=True)
+    install_log = venv.parent / "install.log"
+    log(f"installing PySPH {PYSPH_VERSION} into {venv} (a few minutes: Cython build); log {install_log}")
+    (venv / STAMP).unlink(missing_ok=True)
+    steps = [
+        ("creating the venv", [sys.executable, "-m", "venv", "--clear", str(venv)]),
+        ("installing the pinned build set", [str(_python(venv)), "-m", "pip", "install", "--disable-pip-version-check",
+                                             *PEER_PINS]),
+        (f"building pysph=={PYSPH_VERSION}", [str(_python(venv)), "-m", "pip", "install", "--disable-pip-version-check",
+                                              "--no-build-isolation", "--no-deps", "--no-cache-dir",
+                                              f"pysph=={PYSPH_VERSION}"]),
+    ]
+    with open(install_log, "w") as fh:
+        for what, cmd in steps:
+            fh.write(f"$ {shlex.join(cmd)}\n")
+            fh.flush()
+            r = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=_install_env())
+            if r.returncode != 0:
+                raise PeerError(f"{what} failed (exit {r.returncode}; {_pip_reason(install_log)}); see {install_log}")
+    if subprocess.run([str(_python(venv)), "-c", "import pysph.examples.taylor_green"], capture_output=True,
+                      env=_peer_env(venv)).returncode != 0:
+        raise PeerError(f"PySPH {PYSPH_VERSION} installed but its Taylor-Green example does not import; "
+                        f"see {install_log}")
+    (venv / STAMP).write_text(json.dumps(_stamp_wanted()))
+    return PYSPH_VERSION
+
+
+def _install_env():
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    env.pop("VIRTUAL_ENV", None)
+    return env
+
+
+def _pip_reason(install_log: Path) -> str:
+    """The most telling line of a failed pip run (no registry, missing version, build error)."""
+    try:
+        lines = [ln.strip() for ln in install_log.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "no log"
+    network = ("Failed to establish", "Network is unreachable", "Temporary failure in name resolution",
+               "Could not find a version", "No matching distribution")
+    for pattern in (*network, "ERROR:", "error:"):
+        for ln in lines:
+            if pattern in ln:
+                return ("no registry access, or the pinned version is not on it? " if pattern in network
+                        else "") + ln[:200]
+    return lines[-1][:200] if lines else "empty log"
+
+
+def _peer_env(venv: Path):
+    env = _install_env()
+    home = venv.absolute() / "home"
+    home.mkdir(parents=True, exist_ok=True)
+    env.update(HOME=str(home), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    return env
+
+
+# --------------------------------------------------------------------------------------------
+# Runs
+
+
+def _load():
+    return [round(v, 2) for v in os.getloadavg()]
+
+
+def peer_command(venv: Path, nx, t_end, re_, outdir: Path, extra=()):
+    return [str(_python(venv)), "-c", PEER_RUN, "--scheme", "edac", "--re", repr(re_), "--tf", repr(t_end),
+            "--nx", str(nx), "--no-openmp", "--pfreq", str(BIG_PFREQ), "-d", str(outdir), *extra]
+
+
+def run_peer(venv: Path, nx, t_end, re_, work: Path, warm=True, log=print) -> dict:
+    venv = venv.absolute()
+    env = _peer_env(venv)
+    base = (work / f"pysph_nx{nx}").absolute()
+    if warm:
+        wdir = base.with_name(base.name + "_warm")
+        r = subprocess.run(peer_command(venv, nx, t_end, re_, wdir, ("--max-steps", "1", "--disable-output")),
+                           capture_output=True, text=True, env=env)
+        if r.returncode != 0:
+            raise PeerError(f"PySPH warm-up run nx {nx} failed (exit {r.returncode}): {_last_line(r.stderr)}")
+    outdir = base
+    cmd = peer_command(venv, nx, t_end, re_, outdir)
+    load_before = _load()
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    process_s = time.perf_counter() - t0
+    load_after = _load()
+    if r.returncode != 0:
+        raise PeerError(f"PySPH run nx {nx} failed (exit {r.returncode}): {_last_line(r.stderr)}; output in {outdir}")
+    logfile = next(iter(sorted(outdir.glob("*.log"))), None)
+    text = logfile.read_text(errors="replace") if logfile else ""
+    run_took = _parse_float(r"Run took:\s*([0-9.eE+-]+)\s*secs", text + r.stdout, "Run took", outdir)
+    setup_took = _parse_float(r"Setup took:\s*([0-9.eE+-]+)\s*secs", text + r.stdout, "Setup took", outdir)
+    m = re.search(r"nfluid\s*=\s*(\d+),\s*dt\s*=\s*([0-9.eE+-]+)", r.stdout)
+    n_fluid = int(m.group(1)) if m else -1
+    compiled = "Compiling code" in text
+    final = _final_output(outdir)
+    dump = outdir / "final_state.npz"
+    d = subprocess.run([str(_python(venv)), "-c", PEER_DUMP, str(final), str(dump)], capture_output=True, text=True,
+                       env=env)
+    if d.returncode != 0:
+        raise PeerError(f"reading PySPH's output {final} failed: {_last_line(d.stderr)}")
+    with np.load(dump) as z:
+        state = {k: z[k] for k in z.files}
+    if abs(float(state["t"]) - t_end) > 1e-9 * max(1.0, t_end):
+        raise PeerError(f"PySPH's last output {final} is at t = {float(state['t'])}, not t_end = {t_end}")
+    err = peer_velocity_error(state["x"], state["y"], state["u"], state["v"], state["t"], re_)
+    n = int(state["x"].size)
+    if n_fluid >= 0 and n_fluid != n:
+        raise PeerError(f"PySPH nx {nx}: {n} particles in the output, {n_fluid} in its log")
+    rec = dict(nx=int(nx), n_particles=n, n_steps=int(state["count"]), dt=float(state["dt"]), error=err,
+               solver_s=run_took, setup_s=setup_took, process_s=process_s, cache_warm=not compiled,
+               load_before=load_before, load_after=load_after, command=shlex.join(cmd[:1] + ["-c", "<run example>"]
+                                                                              + cmd[3:]))
+    log(f"  peer nx {nx}: {n} particles, {rec['n_steps']} steps, error {err:.4g}, solver {run_took:.2f} s, "
+        f"process {process_s:.2f} s, cache {'warm' if rec['cache_warm'] else 'COLD'}, load {load_before}->{load_after}")
+    return rec
+
+
+def ours_command(args, t_end, re_, out: Path):
+    return [sys.executable, "-m", "sphverify.cli", "run", "taylor-green", *args, "--re", repr(re_),
+            "--t-end", repr(t_end), "--threads", "1", "--quiet", "--overwrite", "--out", str(out)]
+
+
+def run_ours(args, t_end, re_, work: Path, index: int, warm=True, log=print) -> dict:
+    from sphverify.io import read_dataset
+
+    env = dict(os.environ)
+    env.setdefault("SPHVERIFY_CACHE_DIR", str(Path(".cache/generated").absolute()))
+    env.update(OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
+    work = work.absolute()
+    if warm:  # compiles (or loads) this configuration's right-hand side into Numba's cache
+        wcmd = ours_command(args, min(t_end, 0.05), re_, work / f"ours_{index}_warm.nc")
+        r = subprocess.run(wcmd, capture_output=True, text=True, env=env)
+        if r.returncode != 0:
+            raise PeerError(f"our warm-up run {shlex.join(args)} failed: {_last_line(r.stderr)}")
+    out = work / f"ours_{index}.nc"
+    cmd = ours_command(args, t_end, re_, out)
+    load_before = _load()
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    process_s = time.perf_counter() - t0
+    load_after = _load()
+    if r.returncode != 0:
+        raise PeerError(f"our run {shlex.join(args)} failed (exit {r.returncode}): {_last_line(r.stderr)}")
+    ds = read_dataset(out)
+    if ds.attrs.get("status") != "ok":
+        raise PeerError(f"our run {shlex.join(args)} ended with status {ds.attrs.get('status')}")
+    t_last = float(ds["time"].values[-1])
+    if abs(t_last - t_end) > 1e-9 * max(1.0, t_end):
+        raise PeerError(f"our run {shlex.join(args)} ended at t = {t_last}, not {t_end}")
+    cfg = json.loads(ds.attrs["config"])
+    rec = dict(label=shlex.join(args), scheme=str(cfg["scheme"]), resolution=int(cfg["resolution"]),
+               n_particles=int(ds.attrs["n_particles"]), n_steps=int(ds.attrs["n_steps"]), dt=float(ds.attrs["dt"]),
+               error=float(ds["velocity_error_l1"].values[-1]), solver_s=float(ds.attrs["run_time_s"]),
+               process_s=process_s, load_before=load_before, load_after=load_after,
+               command=shlex.join(["sphverify"] + cmd[3:]))
+    log(f"  ours {rec['label']}: {rec['n_particles']} particles, {rec['n_steps']} steps, error {rec['error']:.4g}, "
+        f"solver {rec['solver_s']:.2f} s, process {process_s:.2f} s, load {load_before}->{load_after}")
+    return rec
+
+
+def _parse_float(pattern, text, what, where):
+    m = re.findall(pattern, text)
+    if not m:
+        raise PeerError(f"PySPH's log in {where} has no {what!r} line")
+    return float(m[-1])
+
+
+def _final_output(outdir: Path) -> Path:
+    files = sorted(outdir.glob("*_[0-9]*.npz"), key=lambda p: int(re.findall(r"_(\d+)\.npz$", p.name)[0]))
+    if not files:
+        raise PeerError(f"PySPH wrote no output in {outdir}")
+    return files[-1]
+
+
+def _last_line(text):
+    lines = [ln for ln in (text or "").strip().splitlines() if ln.strip()]
+    return lines[-1][:300] if lines else "no message"
+
+
+# --------------------------------------------------------------------------------------------
+# Equal-error table and dataset
+
+
+def pareto(ours, key="solver_s"):
+    """Per our run: whether it is the cheapest of ours at its error level (no other of ours
+    has an error as small or smaller at a lower cost)."""
+    return [not any(q["error"] <= o["error"] and q[key] < o[key] for q in ours if q is not o) for o in ours]
+
+
+def equal_error(peer, ours):
+    """Per our run: the peer's solver and process time at our error (log-log interpolation),
+    the ratios peer / ours, and as a check without interpolation the cheapest measured peer run
+    whose error is at most ours (nx 0 if none is)."""
+    errors = [p["error"] for p in peer]
+    rows = []
+    for o, front in zip(ours, pareto(ours)):
+        solver, extrap, pair = loglog_interpolate(errors, [p["solver_s"] for p in peer], o["error"])
+        process, _, _ = loglog_interpolate(errors, [p["process_s"] for p in peer], o["error"])
+        better = [p for p in peer if p["error"] <= o["error"]]
+        cheapest = min(better, key=lambda p: p["solver_s"]) if better else None
+        rows.append(dict(peer_solver_s=solver, peer_process_s=process, extrapolated=extrap,
+                         from_nx=f"{peer[pair[0]]['nx']}-{peer[pair[1]]['nx']}",
+                         ratio_solver=solver / o["solver_s"], ratio_process=process / o["process_s"],
+                         ours_cheapest=front, measured_nx=cheapest["nx"] if cheapest else 0,
+                         measured_solver_s=cheapest["solver_s"] if cheapest else float("nan"),
+                         measured_ratio_solver=cheapest["solver_s"] / o["solver_s"] if cheapest else float("nan")))
+    return rows
+
+
+def build_dataset(peer, ours, rows, opts: Options, version, commands, load_start, load_end):
+    import xarray as xr
+
+    from sphverify.provenance import provenance
+
+    pv = {f"peer_{k}": ("peer_run", np.array([p[k] for p in peer]))
+          for k in ("nx", "n_particles", "n_steps", "dt", "error", "solver_s", "setup_s", "process_s", "cache_warm")}
+    pv.update({f"peer_load1_{w}": ("peer_run", np.array([p[f"load_{w}"][0] for p in peer]))
+               for w in ("before", "after")})
+    ov = {f"ours_{k}": ("ours_run", np.array([o[k] for o in ours]))
+          for k in ("label", "scheme", "resolution", "n_particles", "n_steps", "dt", "error", "solver_s", "process_s")}
+    ov.update({f"ours_load1_{w}": ("ours_run", np.array([o[f"load_{w}"][0] for o in ours]))
+               for w in ("before", "after")})
+    ev = {f"equal_error_{k}": ("ours_run", np.array([r[k] for r in rows]))
+          for k in ("peer_solver_s", "peer_process_s", "extrapolated", "from_nx", "ratio_solver", "ratio_process",
+                    "ours_cheapest", "measured_nx", "measured_solver_s", "measured_ratio_solver")}
+    ds = xr.Dataset({**pv, **ov, **ev})
+    for k in ("peer_cache_warm", "equal_error_extrapolated", "equal_error_ours_cheapest"):
+        ds[k] = ds[k].astype("int8")
+    attrs = {
+        "peer_cache_warm": "1: the measured PySPH run compiled nothing (its log has no 'Compiling code')",
+        "peer_error": "relative L1 vector velocity error at t_end, TaylorGreen.velocity_error_l1",
+        "ours_error": "the same metric of our run (its velocity_error_l1 at t_end)",
+        "peer_solver_s": "PySPH's 'Run took' (its time loop)", "ours_solver_s": "run_time_s of our dataset",
+        "peer_process_s": "whole process, subprocess start to end", "ours_process_s": "whole process, subprocess "
+        "start to end", "equal_error_extrapolated": "1: our error is outside the peer's errors (power law extended)",
+        "equal_error_ratio_solver": "peer solver time at our error / ours",
+        "equal_error_ratio_process": "peer process time at our error / ours",
+        "equal_error_ours_cheapest": "1: no other of our runs has an error as small at a lower solver time",
+        "equal_error_measured_nx": "cheapest measured peer run with an error at most ours (0: none)",
+        "equal_error_measured_solver_s": "its solver time", "equal_error_measured_ratio_solver": "its solver time "
+        "/ ours",
+    }
+    for k, v in attrs.items():
+        ds[k].attrs["long_name"] = v
+    ds.attrs.update(
+        title="Taylor-Green at equal error: PySPH (EDAC, its own example) against sphverify",
+        pysph_version=version, peer_pins=" ".join(PEER_PINS), t_end=opts.t_end, re=opts.re,
+        peer_threads=1, ours_threads=1,
+        commands=json.dumps(commands), load_average_start=json.dumps(load_start),
+        load_average_end=json.dumps(load_end),
+        **provenance(1),
+    )
+    return ds
+
+
+def markdown(peer, ours, rows, load_start, load_end) -> str:
+    out = ["| PySPH EDAC nx | particles | steps | dt | L1 error | solver s | process s | cache | load 1 min before/after |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for p in peer:
+        out.append(f"| {p['nx']} | {p['n_particles']} | {p['n_steps']} | {p['dt']:.3g} | {p['error']:.4f} | "
+                   f"{p['solver_s']:.1f} | {p['process_s']:.1f} | {'warm' if p['cache_warm'] else 'cold'} | "
+                   f"{p['load_before'][0]} / {p['load_after'][0]} |")
+    out += ["", "| ours | particles | steps | dt | L1 error | solver s | process s | load 1 min before/after | "
+            "PySPH solver s at this error | PySPH process s at this error | from nx | ratio solver | ratio process | "
+            "cheapest of ours | cheapest PySPH run with error <= ours: nx, solver s, ratio |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for o, r in zip(ours, rows):
+        flag = " (extrapolated)" if r["extrapolated"] else ""
+        out.append(f"| {o['label']} | {o['n_particles']} | {o['n_steps']} | {o['dt']:.3g} | {o['error']:.4f} | "
+                   f"{o['solver_s']:.1f} | {o['process_s']:.1f} | {o['load_before'][0]} / {o['load_after'][0]} | "
+                   f"{r['peer_solver_s']:.1f}{flag} | {r['peer_process_s']:.1f}{flag} | {r['from_nx']} | "
+                   f"{r['ratio_solver']:.1f} | {r['ratio_process']:.1f} | {'yes' if r['ours_cheapest'] else 'no'} | "
+                   + (f"{r['measured_nx']}, {r['measured_solver_s']:.1f}, {r['measured_ratio_solver']:.1f} |"
+                      if r["measured_nx"] else "none |"))
+    out += ["", f"load average (1, 5, 15 min) at start {load_start}, at end {load_end}"]
+    return "\n".join(out)
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def run(opts: Options, log=print):
+    from sphverify.io import write_dataset
+
+    load_start = _load()
+    version = ensure_peer(opts.peer_venv, log=log)
+    opts.work.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="peer-", dir=opts.work))
+    log(f"work folder {work}; load average {load_start}")
+    peer = [run_peer(opts.peer_venv, nx, opts.t_end, opts.re, work, warm=not opts.skip_warm, log=log)
+            for nx in opts.nx]
+    ours = [run_ours(args, opts.t_end, opts.re, work, k, warm=not opts.skip_warm, log=log)
+            for k, args in enumerate(opts.ours_args)]
+    load_end = _load()
+    rows = equal_error(peer, ours)
+    commands = {"peer": [p["command"] for p in peer], "peer_program": PEER_RUN, "ours": [o["command"] for o in ours],
+                "benchmark": shlex.join(["python", "-m", "sphverify.peer", *sys.argv[1:]])}
+    ds = build_dataset(peer, ours, rows, opts, version, commands, load_start, load_end)
+    write_dataset(ds, opts.out)
+    table = markdown(peer, ours, rows, load_start, load_end)
+    print(table)
+    log(f"wrote {opts.out}")
+    return ds, table
+
+
+def main(argv=None) -> int:
+    def log(msg):
+        print(msg, file=sys.stderr, flush=True)
+
+    try:
+        opts = parse_options(sys.argv[1:] if argv is None else argv)
+        run(opts, log=log)
+    except (ConfigError, PeerError) as e:
+        print(f"sphverify.peer: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sphverify.peer: interrupted", file=sys.stderr)
+        return 130
+    except OSError as e:
+        print(f"sphverify.peer: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
