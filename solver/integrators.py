@@ -136,7 +136,10 @@ class SymplecticVerlet:
     default_cfl: ClassVar[float] = 0.25
     max_cfl: ClassVar[float] = 1.0
 
-    def step(self, f, y: OdeState, dt: float, cache=None) -> OdeState:
+    def step(self, f, y: OdeState, dt: float, cache=None, adjust=None) -> OdeState:
+        """One step; ``adjust(state) -> state`` (particle shifting) acts on the drifted
+        positions, the half-step velocity and ``q`` before the last evaluation, which is thus
+        at the step's final positions (and stays valid as the next first kick)."""
         cache = {} if cache is None else cache
         d0 = cache.get("d")
         if d0 is None:
@@ -150,6 +153,9 @@ class SymplecticVerlet:
             q = axpy(y.q, dt, dm.dq)
             e_diff = y.e_diff + dt * dm.diff_power
         pos = axpy(r_mid, 0.5 * dt, u_half)
+        if adjust is not None:
+            moved = adjust(OdeState(pos, u_half, q, y.e_visc, e_diff))
+            pos, u_half, q = moved.pos, moved.vel, moved.q
         u_pred = axpy(u_half, 0.5 * dt, d0.acc)
         d1 = f(OdeState(pos, u_pred, q, y.e_visc, e_diff))
         vel = axpy(u_half, 0.5 * dt, d1.acc)

@@ -631,18 +631,18 @@ class Simulation:
         numba.set_num_threads(self.threads)  # another Simulation in this process may have changed it
         self._maybe_rebuild()
         previous = self.state
-        self.state = self.integrator.step(self.derivatives, self.state, self.dt, self._integrator_cache)
-        if self.shifting is not None:
-            t_shift = time.perf_counter()
-            self._shift()
-            self.shift_time += time.perf_counter() - t_shift
-            if self.shifting.correct:
-                # the Taylor-corrected shift leaves O(|dr|^2) in u, less than what reusing the
-                # pre-shift acceleration for the next kick, O(dt |dr| |grad a|), would add
-                self._integrator_cache.clear()
-            # without the correction the shift leaves O(|dr| |grad u|) in u, above that reuse:
-            # the next step's first kick takes the acceleration of the pre-shift positions
-            # (first same as last across the shift: 2 right-hand sides per symplectic step)
+        if self.shifting is not None and isinstance(self.integrator, SymplecticVerlet):
+            # shifted after the drift, before the step's last evaluation: that evaluation is
+            # then at the final positions and serves as the next step's first kick (2 RHS per
+            # step; reusing an evaluation from before a shift instead raised Taylor-Green's
+            # L1 error at t = 2 from 0.0200 to 0.0272, res 40)
+            self.state = self.integrator.step(self.derivatives, self.state, self.dt, self._integrator_cache,
+                                              adjust=self._timed_shift)
+        else:
+            self.state = self.integrator.step(self.derivatives, self.state, self.dt, self._integrator_cache)
+            if self.shifting is not None:
+                self._timed_shift(self.state)
+                self._integrator_cache.clear()  # the cached derivatives belong to unshifted positions
         self.step_count += 1
         self.time = self.step_count * self.dt  # no round-off accumulation over long runs
         if self.thread_tuner is not None:
@@ -653,10 +653,16 @@ class Simulation:
             self.last_good_state = previous
             raise
 
-    def surface_terms(self):
-        """``(div_r, moment, shift_sum)`` of the current state (see
+    def _timed_shift(self, y: OdeState):
+        t0 = time.perf_counter()
+        self._shift(y)
+        self.shift_time += time.perf_counter() - t0
+        return y
+
+    def surface_terms(self, y: OdeState | None = None):
+        """``(div_r, moment, shift_sum)`` of the current state, or of ``y`` (see
         ``rhs_template.surface_and_shifting_terms``)."""
-        y = self.state
+        y = self.state if y is None else y
         pos_all = self._extended(y)[0]
         vol = self.fields(y)[1]
         if self.walls is not None:
@@ -674,11 +680,11 @@ class Simulation:
         ``div r < 1.5`` in 2D (``div r = 2`` inside the fluid)."""
         return self.surface_terms()[0] < threshold
 
-    def shift_gradients(self):
+    def shift_gradients(self, y: OdeState | None = None):
         """Corrected gradients at the current state of what a shift carries along: the
         velocity components and the evolved variable (``renormalised_gradient``:
         ``L_i sum_j (f_j - f_i) grad_i W_ij V_j``, exact for linear fields)."""
-        y = self.state
+        y = self.state if y is None else y
         pos_all, vel_all, rho, vol = self.pair_inputs(y)[:4]
         n, R = self.n, self.rhs
         out = []
@@ -691,14 +697,15 @@ class Simulation:
             out.append(g)
         return out
 
-    def _shift(self):
+    def _shift(self, y: OdeState | None = None):
+        """Shift the particles of the current state, or of ``y``, in place (new arrays)."""
         sh = self.shifting
-        y = self.state
+        y = self.state if y is None else y
         if sh.correct:
-            grads = self.shift_gradients()
+            grads = self.shift_gradients(y)
             pos_old = y.pos.copy()
         for _ in range(sh.iterations):
-            div_r, moment, shift = self.surface_terms()
+            div_r, moment, shift = self.surface_terms(y)
             if isinstance(sh, IteratedShifting):
                 dr = -sh.coefficient * self.h**2 * shift
             else:
