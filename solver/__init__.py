@@ -13,6 +13,7 @@ from solver.neighbours import Box
 from solver.physics import (
     SCHEMES,
     AntuonoDiffusion,
+    LaggedAntuonoDiffusion,
     ArtificialViscosity,
     CentralForce,
     CorrectedLaplacianViscosity,
@@ -28,7 +29,7 @@ from solver.simulation import Particles, Simulation, SimulationUnstable
 
 __all__ = [
     "LinearEOS", "TaitEOS", "RungeKutta4", "SymplecticVerlet", "CubicSpline", "QuinticSpline",
-    "WendlandC2", "WendlandC4", "kernel_from_name", "KERNELS", "Box", "SCHEMES", "AntuonoDiffusion",
+    "WendlandC2", "WendlandC4", "kernel_from_name", "KERNELS", "Box", "SCHEMES", "AntuonoDiffusion", "LaggedAntuonoDiffusion",
     "ArtificialViscosity", "CentralForce", "DeltaPlusShifting", "Gravity", "MolteniColagrossiDiffusion",
     "MonaghanGingoldViscosity", "MorrisViscosity", "scheme_from_name", "Particles", "Simulation",
     "SimulationUnstable", "CorrectedLaplacianViscosity", "IteratedShifting",

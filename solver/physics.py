@@ -272,6 +272,14 @@ def antuono_correction_pair(grad_i_x, grad_i_y, grad_j_x, grad_j_y, gx, gy):
 
 
 @njit(cache=True, inline="always")
+def renormalisation_pair(gx, gy, dx, dy, df):
+    """One pair's terms of ``B_i = sum_j grad_i W_ij (x) (r_j - r_i) V_j`` (b00, b01, b10, b11)
+    and of ``sum_j (f_j - f_i) grad_i W_ij V_j`` (g0, g1), with ``(gx, gy) = grad_i W_ij V_j``,
+    ``r_j - r_i = -(dx, dy)`` and ``df = f_j - f_i``: the sums ``renormalised_solve`` takes."""
+    return -gx * dx, -gx * dy, -gy * dx, -gy * dy, df * gx, df * gy
+
+
+@njit(cache=True, inline="always")
 def renormalised_solve(b00, b01, b10, b11, g0, g1):
     """``L_i g`` with ``L_i = B_i^-1``, ``B_i[a, c] = sum_j (grad_i W_ij)_a (r_j - r_i)_c V_j``
     (Antuono et al. 2010): exact gradients of linear fields on any particle set. Where ``B_i``
@@ -299,15 +307,28 @@ class MolteniColagrossiDiffusion:
 @dataclass(frozen=True)
 class AntuonoDiffusion:
     """Antuono et al. (2010) full delta-SPH: MC minus the renormalised density gradients
-    ``(<grad rho>^L_i + <grad rho>^L_j) . grad_i W_ij``; keeps hydrostatics."""
+    ``(<grad rho>^L_i + <grad rho>^L_j) . grad_i W_ij``; keeps hydrostatics. The gradients of
+    the evaluated state come from a pre-pass over the pairs before the force loop."""
 
     delta: float = 0.1
     name: ClassVar[str] = "antuono"
     renormalised: ClassVar[bool] = True
+    lagged: ClassVar[bool] = False
 
     def __post_init__(self):
         if not 0 <= self.delta <= 1:
             raise ValueError(f"delta: density-diffusion coefficient must be in [0, 1], got {self.delta!r}")
+
+
+@dataclass(frozen=True)
+class LaggedAntuonoDiffusion(AntuonoDiffusion):
+    """Antuono's diffusion with the renormalised density gradients of the *previous*
+    evaluation, accumulated inside the force loop (no pre-pass; the first evaluation of a run
+    makes one). The pairs' gradients then lag by one evaluation, an O(dt) change of a term
+    that is itself O(h^2): docs/performance.md gives the measured cost and accuracy."""
+
+    name: ClassVar[str] = "antuono-lagged"
+    lagged: ClassVar[bool] = True
 
 
 # --------------------------------------------------------------------------------------------

@@ -28,6 +28,7 @@ HAS_EVOLUTION = True
 HAS_VISCOSITY = True
 HAS_DIFFUSION = False
 DIFFUSION_RENORMALISED = False
+DIFFUSION_LAGGED = False
 HAS_KERNEL_CORRECTION = False
 HAS_LAPLACIAN_CORRECTION = False
 # --- end bindings ---
@@ -36,21 +37,24 @@ HAS_LAPLACIAN_CORRECTION = False
 from solver.params import (N_PAR, P_BACKGROUND, P_C0, P_DIFF_COEF, P_ETA2, P_H_INV, P_MU,  # noqa: F401
                            P_NORM_GRAD, P_NORM_W, P_RHO0, P_SUPPORT2, P_VISC_DIM_FACTOR)
 # the pair physics shared with the consistency operators (solver.operators_template)
-from solver.physics import antuono_correction_pair, molteni_colagrossi_pair, renormalised_solve
+from solver.physics import (antuono_correction_pair, molteni_colagrossi_pair, renormalisation_pair,
+                            renormalised_solve)
 # the corrected scheme's extra pair physics (docs/corrected_scheme.md)
 from solver.physics import correction_matrix, corrected_difference, laplacian_moment_pair
 
 
 @njit(cache=True, parallel=True)
 def pair_forces(pos, vel, rho, vol, mass, p, grad_rho, nbr, count, lengths, par, n_fluid,
-                acc, dq, visc_power, diff_power):
+                acc, dq, visc_power, diff_power, grad_rho_next):
     """Momentum, density/volume evolution, viscous and diffusive terms of particle i.
 
     ``acc_i = sum_j c_ij grad_i W_ij + (mu/rho_i) sum_j visc_ij V_j``,
     ``dq_i = sum_j e_ij u_ij . grad_i W_ij + delta h c0 sum_j psi_ij . grad_i W_ij V_j``,
     with ``c_ij``, ``e_ij`` from the scheme (docs/schemes.md), ``visc_ij`` the MG or Morris pair
     term, ``psi_ij`` Molteni-Colagrossi or Antuono. Per particle it also stores the viscous
-    power ``-m_i u_i . visc_i`` and the diffusive power ``-m_i p_i/rho_i^2 D_i``.
+    power ``-m_i u_i . visc_i`` and the diffusive power ``-m_i p_i/rho_i^2 D_i``. With the
+    lagged Antuono gradient it also accumulates this state's renormalised density gradient
+    into ``grad_rho_next`` (the next evaluation's ``grad_rho``; as ``renormalised_gradient``).
     """
     h_inv = par[P_H_INV]
     support2 = par[P_SUPPORT2]
@@ -76,6 +80,12 @@ def pair_forces(pos, vel, rho, vol, mass, p, grad_rho, nbr, count, lengths, par,
         fy = 0.0
         dq_i = 0.0
         d_i = 0.0
+        b00 = 0.0
+        b01 = 0.0
+        b10 = 0.0
+        b11 = 0.0
+        g0 = 0.0
+        g1 = 0.0
         for k in range(count[i]):
             j = nbr[i, k]
             dx = minimum_image(xi - pos[j, 0], Lx)
@@ -87,6 +97,14 @@ def pair_forces(pos, vel, rho, vol, mass, p, grad_rho, nbr, count, lengths, par,
             gx = F * dx
             gy = F * dy
             V_j = vol[j]
+            if DIFFUSION_LAGGED:
+                e00, e01, e10, e11, f0, f1 = renormalisation_pair(gx * V_j, gy * V_j, dx, dy, rho[j] - rho_i)
+                b00 += e00
+                b01 += e01
+                b10 += e10
+                b11 += e11
+                g0 += f0
+                g1 += f1
             c = momentum_coefficient(p_i, p[j], rho_i, rho[j], V_i, V_j, m_i, mass[j])
             ax += c * gx
             ay += c * gy
@@ -123,6 +141,8 @@ def pair_forces(pos, vel, rho, vol, mass, p, grad_rho, nbr, count, lengths, par,
                 dq_i += d_i
                 diff_power[i] = -m_i * p_i / (rho_i * rho_i) * d_i
             dq[i] = dq_i
+        if DIFFUSION_LAGGED:
+            grad_rho_next[i, 0], grad_rho_next[i, 1] = renormalised_solve(b00, b01, b10, b11, g0, g1)
 
 
 @njit(cache=True, parallel=True)
@@ -329,16 +349,13 @@ def renormalised_gradient(pos, field, vol, nbr, count, lengths, par, n_fluid, ou
             if r2 >= support2:
                 continue
             F = norm_grad * kernel_dshape_over_q(math.sqrt(r2) * h_inv) * vol[j]
-            gx = F * dx
-            gy = F * dy
-            # r_j - r_i = -(dx, dy)
-            b00 -= gx * dx
-            b01 -= gx * dy
-            b10 -= gy * dx
-            b11 -= gy * dy
-            df = field[j] - field[i]
-            g0 += df * gx
-            g1 += df * gy
+            e00, e01, e10, e11, f0, f1 = renormalisation_pair(F * dx, F * dy, dx, dy, field[j] - field[i])
+            b00 += e00
+            b01 += e01
+            b10 += e10
+            b11 += e11
+            g0 += f0
+            g1 += f1
         out[i, 0], out[i, 1] = renormalised_solve(b00, b01, b10, b11, g0, g1)
 
 

@@ -326,6 +326,10 @@ class Simulation:
             raise ValueError(f"threads: must be in [1, {numba.config.NUMBA_NUM_THREADS}], got {threads!r}")
         numba.set_num_threads(self.threads)
         self.mu = 0.0 if viscosity is None else viscosity.dynamic_viscosity(self.h, eos.c0, eos.rho0, 2)
+        self._lagged_gradient = bool(diffusion is not None and getattr(diffusion, "lagged", False))
+        if self._lagged_gradient and (self.scheme.corrected or isinstance(viscosity, CorrectedLaplacianViscosity)):
+            raise ValueError("diffusion: the lagged Antuono gradient is built into the lecture schemes' force loop; "
+                             "use 'antuono' with the corrected scheme")
         self.rhs = self._build_rhs()
         self.par = self._parameters()
         self.lengths = box.periodic_lengths()
@@ -358,6 +362,7 @@ class Simulation:
             "HAS_VISCOSITY": visc is not None,
             "HAS_DIFFUSION": self.diffusion is not None,
             "DIFFUSION_RENORMALISED": bool(self.diffusion is not None and self.diffusion.renormalised),
+            "DIFFUSION_LAGGED": self._lagged_gradient,
         }
         if self._corrected_loop:  # the lecture's builds keep their bindings (and generated module)
             bindings["HAS_KERNEL_CORRECTION"] = self.kernel_correction
@@ -407,6 +412,7 @@ class Simulation:
         self._pv = np.zeros(n)
         self._pd = np.zeros(n)
         self._grad_rho = np.zeros((n, 2))
+        self._grad_rho_lagged = None  # LaggedAntuonoDiffusion: the last evaluation's gradient
         if self._corrected_loop:
             self._corr = np.zeros((n, 2, 2))
             self._grad_u = np.zeros((n, 2, 2))
@@ -535,7 +541,11 @@ class Simulation:
             rho = np.concatenate([rho, self.eos.density(p[self.n:] - self.eos.background_pressure)])
             vol = W.extend_copy(src, vol)
         grad_rho = self._grad_rho
-        if self.diffusion is not None and self.diffusion.renormalised:
+        if self._lagged_gradient and self._grad_rho_lagged is not None:
+            grad_rho = self._grad_rho_lagged  # the previous evaluation's (LaggedAntuonoDiffusion)
+            if self.walls is not None:
+                grad_rho = self.walls.extend_copy(self._ghost_sources, grad_rho)
+        elif self.diffusion is not None and self.diffusion.renormalised:
             self.rhs.renormalised_gradient(pos_all, rho, vol, self.nbr, self.count, self.lengths, self.par,
                                            self.n, grad_rho)
             if self.walls is not None:
@@ -554,7 +564,11 @@ class Simulation:
             R.pair_forces_corrected(*inputs, self._corr, self._grad_u, self._lap_norm, self.nbr, self.count,
                                     self.lengths, self.par, n, acc, dq, self._pv, self._pd)
         else:
-            R.pair_forces(*inputs, self.nbr, self.count, self.lengths, self.par, n, acc, dq, self._pv, self._pd)
+            grad_next = np.empty((n, 2)) if self._lagged_gradient else self._grad_rho
+            R.pair_forces(*inputs, self.nbr, self.count, self.lengths, self.par, n, acc, dq, self._pv, self._pd,
+                          grad_next)
+            if self._lagged_gradient:
+                self._grad_rho_lagged = grad_next
         if self.momentum_projection:
             acc -= (self.mass @ acc) / self.mass.sum()
         bf = self.body_force
@@ -589,6 +603,8 @@ class Simulation:
             y.q = y.q[order]
         self.mass = self.mass[order]
         self.ids = self.ids[order]
+        if self._grad_rho_lagged is not None:
+            self._grad_rho_lagged = self._grad_rho_lagged[order]
         d = self._integrator_cache.get("d")
         if d is not None:  # per-particle cached derivatives follow their particles
             self._integrator_cache["d"] = Derivatives(d.acc[order], None if d.dq is None else d.dq[order],
@@ -798,6 +814,8 @@ class Simulation:
                   "count": self.count, "pos_at_build": self._pos_at_build}
         if y.q is not None:
             arrays["q"] = y.q
+        if self._grad_rho_lagged is not None:
+            arrays["grad_rho_lagged"] = self._grad_rho_lagged
         for k, idx in enumerate(self._ghost_sources):
             arrays[f"ghost_sources_{k}"] = idx
         d = self._integrator_cache.get("d")
@@ -834,6 +852,7 @@ class Simulation:
             self._max_nbr = self.nbr.shape[1]
             self._pos_at_build = z["pos_at_build"].copy()
             self._ghost_sources = [z[f"ghost_sources_{k}"].copy() for k in range(meta["n_ghost_walls"])]
+            self._grad_rho_lagged = z["grad_rho_lagged"].copy() if "grad_rho_lagged" in z else None
             self._integrator_cache = {}
             if meta.get("cache_powers") is not None:
                 self._integrator_cache["d"] = Derivatives(

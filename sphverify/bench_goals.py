@@ -3,8 +3,9 @@
 - **neighbour share**: the fraction of a shifted run's wall time spent building neighbour
   lists and reordering particles (Taylor-Green, scheme 5 + MG, RK4 at CFL 2, delta+ shifting,
   the default skin; ``Simulation.neighbour_time``), with the rebuilds per step;
-- **diffusion ratio**: the same run with Antuono density diffusion over the run without it,
-  the two timed round-robin (alternating samples, median of the per-pair ratios), so that a
+- **diffusion ratio**: the same run with Antuono density diffusion (exact pre-pass gradient,
+  and the lagged gradient of ``--diffusion antuono-lagged``) over the run without it, timed
+  round-robin (alternating samples, median of the per-pair ratios), so that a
   change of the machine's load hits both;
 - **symplectic right-hand sides per step** with delta+ shifting (a count, not a time);
 - **threads**: steps per second on 1 and 2 fixed threads and with the default (the policy's
@@ -82,9 +83,11 @@ def _round_robin(sims: dict, repeats: int, sample_s: float) -> dict:
 
 
 def diffusion_ratio(resolution=80, repeats=5, sample_s=0.6):
-    """Seconds per step with Antuono diffusion over without (same shifted run, one thread)."""
-    t = _round_robin({"none": _sim(resolution), "antuono": _sim(resolution, diffusion="antuono")}, repeats, sample_s)
-    return t["antuono"] / t["none"], t
+    """Seconds per step with Antuono diffusion (exact pre-pass gradient, and lagged) over
+    without (same shifted run, one thread)."""
+    t = _round_robin({"none": _sim(resolution), "antuono": _sim(resolution, diffusion="antuono"),
+                      "antuono-lagged": _sim(resolution, diffusion="antuono-lagged")}, repeats, sample_s)
+    return t["antuono"] / t["none"], t["antuono-lagged"] / t["none"], t
 
 
 def symplectic_rhs_per_step(resolution=40, steps=20):
@@ -151,10 +154,10 @@ def run_goals(resolution=80, thread_resolution=100, progress=print) -> xr.Datase
     attrs["neighbour_load1"] = _load()
     progress(f"neighbour upkeep {100 * share:.1f} % of a shifted run ({rebuilds:.2f} rebuilds/step, shifting "
              f"{100 * shift:.1f} %, {step_s * 1e3:.2f} ms/step)")
-    ratio, per = diffusion_ratio(resolution)
+    ratio, lagged_ratio, per = diffusion_ratio(resolution)
     attrs["diffusion_load1"] = _load()
-    progress(f"Antuono diffusion: {ratio:.2f}x the run without it ({per['antuono'] * 1e3:.2f} vs "
-             f"{per['none'] * 1e3:.2f} ms/step)")
+    progress(f"Antuono diffusion: {ratio:.2f}x the run without it, lagged gradient {lagged_ratio:.2f}x "
+             f"({per['antuono'] * 1e3:.2f} / {per['antuono-lagged'] * 1e3:.2f} vs {per['none'] * 1e3:.2f} ms/step)")
     rps = symplectic_rhs_per_step()
     progress(f"symplectic + delta+ shifting: {rps:.2f} right-hand sides per step")
     thr = thread_ratios(thread_resolution)
@@ -166,6 +169,8 @@ def run_goals(resolution=80, thread_resolution=100, progress=print) -> xr.Datase
         "rebuilds_per_step": ((), rebuilds),
         "shifted_step_s": ((), step_s),
         "diffusion_ratio": ((), ratio, {"long_name": "time per step with Antuono diffusion / without"}),
+        "lagged_diffusion_ratio": ((), lagged_ratio, {"long_name": "time per step with Antuono diffusion, lagged "
+                                                                  "gradient (antuono-lagged) / without"}),
         "symplectic_rhs_per_step": ((), rps),
         "cold_start_s": ((), cold), "warm_start_s": ((), warm),
     }
@@ -195,6 +200,7 @@ def table(ds) -> str:
         ("rebuilds per step", f"{float(ds.rebuilds_per_step):.2f}", ""),
         ("shifting pass", f"{100 * float(ds.shifting_share):.1f} %", ""),
         ("Antuono diffusion / none", f"{float(ds.diffusion_ratio):.2f}x", "<= 1.3x"),
+        ("Antuono, lagged gradient / none", f"{float(ds.lagged_diffusion_ratio):.2f}x", "<= 1.3x"),
         ("symplectic + shifting RHS/step", f"{float(ds.symplectic_rhs_per_step):.2f}", "2"),
         ("cold start (empty caches)", f"{float(ds.cold_start_s):.1f} s (warm {float(ds.warm_start_s):.1f} s)", ""),
     ]

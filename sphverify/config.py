@@ -14,7 +14,7 @@ from solver.kernels import KERNELS
 from solver.physics import ALL_SCHEMES, SCHEMES  # noqa: F401 (SCHEMES: the lecture's, re-exported)
 
 VISCOSITY_CHOICES = ("none", "mg", "morris", "artificial", "corrected")
-DIFFUSION_CHOICES = ("none", "molteni-colagrossi", "antuono")
+DIFFUSION_CHOICES = ("none", "molteni-colagrossi", "antuono", "antuono-lagged")
 EOS_CHOICES = ("linear", "tait")
 MASS_INIT_CHOICES = ("plain", "volume-matrix")
 WALL_CHOICES = ("free-slip", "no-slip")

@@ -9,6 +9,7 @@ import xarray as xr
 
 from solver import (
     AntuonoDiffusion,
+    LaggedAntuonoDiffusion,
     CorrectedLaplacianViscosity,
     DeltaPlusShifting,
     IteratedShifting,
@@ -115,6 +116,7 @@ def build_simulation(case: Case, config: RunConfig) -> Simulation:
         "none": None,
         "molteni-colagrossi": MolteniColagrossiDiffusion(delta=config.delta),
         "antuono": AntuonoDiffusion(delta=config.delta),
+        "antuono-lagged": LaggedAntuonoDiffusion(delta=config.delta),
     }[config.diffusion]
     walls = MirrorWalls(tuple(setup.walls), kind=config.walls) if setup.walls else None
     # corrected-scheme ingredients (docs/corrected_scheme.md): "auto" is each one's default

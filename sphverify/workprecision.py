@@ -583,7 +583,7 @@ def _template_loop_call(sim):
     acc, dq, pv, pd = np.empty((n, 2)), np.empty(n), np.zeros(n), np.zeros(n)
 
     def call():
-        sim.rhs.pair_forces(*inputs, sim.nbr, sim.count, sim.lengths, sim.par, n, acc, dq, pv, pd)
+        sim.rhs.pair_forces(*inputs, sim.nbr, sim.count, sim.lengths, sim.par, n, acc, dq, pv, pd, sim._grad_rho)
         return acc, dq
 
     return call

@@ -1,5 +1,6 @@
 """Checkpoint and restart: a run stopped mid-way and resumed equals the uninterrupted run bit for bit."""
 import numpy as np
+import pytest
 
 from sphverify.cases import load_case
 from sphverify.config import RunConfig
@@ -11,10 +12,11 @@ def _sim(case_name, **kw):
     return case, build_simulation(case, RunConfig.build(case, threads=1, **kw))
 
 
-def test_resumed_run_is_bitwise_identical(tmp_path):
+@pytest.mark.parametrize("diffusion", ["antuono", "antuono-lagged"])  # lagged: the gradient is state too
+def test_resumed_run_is_bitwise_identical(tmp_path, diffusion):
     """Standing wave (walls, free surface, ghosts) with diffusion: stop after 2 of 4 outputs,
     resume in a fresh Simulation from the checkpoint, compare every array and record."""
-    kw = dict(resolution=16, t_end=0.4, n_outputs=4, diffusion="antuono", integrator="rk4")
+    kw = dict(resolution=16, t_end=0.4, n_outputs=4, diffusion=diffusion, integrator="rk4")
     case, ref = _sim("standing-wave", **kw)
     times_ref, rec_ref = ref.run(0.4, n_outputs=4)
 

@@ -47,7 +47,8 @@ def _rhs(sim, vel=None, p=None, rho=None, grad_rho=None):
     acc, dq = np.zeros((n, 2)), np.zeros(n)
     sim.rhs.pair_forces(pos, vel0 if vel is None else vel, rho0 if rho is None else rho, vol, mass,
                         p0 if p is None else p, grad0 if grad_rho is None else grad_rho,
-                        sim.nbr, sim.count, sim.lengths, sim.par, n, acc, dq, np.zeros(n), np.zeros(n))
+                        sim.nbr, sim.count, sim.lengths, sim.par, n, acc, dq, np.zeros(n), np.zeros(n),
+                        np.zeros((n, 2)))
     return acc, dq
 
 
