@@ -81,6 +81,8 @@ PYSPH_U = 1.0
 # scheme 4 has no continuity equation, so no density diffusion
 COMMON = "--integrator rk4 --cfl 2 --hdx 2 --shifting delta-plus"
 DEFAULT_OURS = (
+    f"--scheme 5 --resolution 40 {COMMON}",
+    f"--scheme 5 --resolution 50 {COMMON}",
     f"--scheme 5 --resolution 40 {COMMON} --diffusion antuono",
     f"--scheme 4 --resolution 44 {COMMON}",
 )
