@@ -8,7 +8,7 @@ import pytest
 
 from sphverify.cases.taylor_green import CASE
 from sphverify.config import ConfigError
-from sphverify.peer import loglog_interpolate, parse_options, peer_velocity_error
+from sphverify.peer import DEFAULT_OURS, loglog_interpolate, parse_options, peer_velocity_error
 
 
 @pytest.mark.parametrize("t", [0.0, 0.7, 2.0])
@@ -80,7 +80,7 @@ def test_good_options_create_nothing(tmp_path):
     opts = parse_options(["--nx", "40", "30", "--out", str(tmp_path / "b" / "peer.nc"),
                           "--peer-venv", str(tmp_path / "v"), "--work", str(tmp_path / "w")])
     assert opts.nx == (30, 40) and opts.t_end == 2.0 and opts.re == 100.0
-    assert len(opts.ours_args) == 2
+    assert len(opts.ours_args) == len(DEFAULT_OURS)
     assert not any(tmp_path.iterdir())
 
 
