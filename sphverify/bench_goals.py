@@ -62,31 +62,34 @@ def neighbour_share(resolution=80, steps=80):
             wall / steps)
 
 
-def _round_robin(sims: dict, repeats: int, sample_s: float) -> dict:
-    """Median seconds per step of each simulation, timed in alternating samples."""
+def _round_robin(sims: dict, repeats: int, sample_s: float, clock=time.perf_counter) -> dict:
+    """Median seconds per step of each simulation, timed in alternating samples. ``clock``:
+    wall time (thread comparisons) or ``time.process_time`` (one-thread comparisons: the CPU
+    time of this process, which another process's load disturbs less than the wall clock)."""
     for s in sims.values():
         s.step()
     per = {}
     for k, s in sims.items():
-        t0 = time.perf_counter()
+        t0 = clock()
         s.step()
-        per[k] = max(1e-6, time.perf_counter() - t0)
+        per[k] = max(1e-6, clock() - t0)
     out = {k: [] for k in sims}
     for _ in range(repeats):
         for k, s in sims.items():
             n = max(2, int(sample_s / per[k]))
-            t0 = time.perf_counter()
+            t0 = clock()
             for _ in range(n):
                 s.step()
-            out[k].append((time.perf_counter() - t0) / n)
+            out[k].append((clock() - t0) / n)
     return {k: float(np.median(v)) for k, v in out.items()}
 
 
 def diffusion_ratio(resolution=80, repeats=5, sample_s=0.6):
-    """Seconds per step with Antuono diffusion (exact pre-pass gradient, and lagged) over
+    """CPU seconds per step with Antuono diffusion (exact pre-pass gradient, and lagged) over
     without (same shifted run, one thread)."""
     t = _round_robin({"none": _sim(resolution), "antuono": _sim(resolution, diffusion="antuono"),
-                      "antuono-lagged": _sim(resolution, diffusion="antuono-lagged")}, repeats, sample_s)
+                      "antuono-lagged": _sim(resolution, diffusion="antuono-lagged")}, repeats, sample_s,
+                     clock=time.process_time)
     return t["antuono"] / t["none"], t["antuono-lagged"] / t["none"], t
 
 
