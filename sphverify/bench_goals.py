@@ -102,6 +102,29 @@ def symplectic_rhs_per_step(resolution=40, steps=20):
     return (sim.n_rhs - h0) / steps
 
 
+def cfl_accuracy(resolution=40, cfls=(0.5, 1.0, 2.0), t_end=2.0):
+    """What the time step costs in accuracy: Taylor-Green L1 velocity error at ``t_end`` and
+    CPU seconds of the run loop at each RK4 CFL number (the shifted run, no diffusion), so a
+    claim made at CFL 2 has its error beside it. Returns [(cfl, steps, l1, cpu_s)]."""
+    from sphverify.cases import load_case
+    from sphverify.config import RunConfig
+    from sphverify.runner import build_simulation
+
+    case = load_case("taylor-green")
+    out = []
+    for cfl in cfls:
+        cfg = RunConfig.build(case, resolution=resolution, threads=1, **{**SHIFTED, "cfl": cfl})
+        sim = build_simulation(case, cfg)
+        steps = int(round(t_end / sim.dt))
+        sim.dt = t_end / steps
+        t0 = time.process_time()
+        for _ in range(steps):
+            sim.step()
+        cpu = time.process_time() - t0
+        out.append((cfl, steps, case.velocity_error_l1(sim.state.pos, sim.state.vel, sim.time, cfg.re), cpu))
+    return out
+
+
 def _competitor():
     """One CPU-bound process (what another user's job does to a shared machine)."""
     return subprocess.Popen([sys.executable, "-c", "while True: pass"])
@@ -161,6 +184,9 @@ def run_goals(resolution=80, thread_resolution=100, progress=print) -> xr.Datase
     attrs["diffusion_load1"] = _load()
     progress(f"Antuono diffusion: {ratio:.2f}x the run without it, lagged gradient {lagged_ratio:.2f}x "
              f"({per['antuono'] * 1e3:.2f} / {per['antuono-lagged'] * 1e3:.2f} vs {per['none'] * 1e3:.2f} ms/step)")
+    cfl_rows = cfl_accuracy()
+    for cfl, steps, err, cpu in cfl_rows:
+        progress(f"CFL {cfl:g}: {steps} steps, L1 {err:.4f} at t = 2, {cpu:.2f} CPU s (res 40)")
     rps = symplectic_rhs_per_step()
     progress(f"symplectic + delta+ shifting: {rps:.2f} right-hand sides per step")
     thr = thread_ratios(thread_resolution)
@@ -177,7 +203,11 @@ def run_goals(resolution=80, thread_resolution=100, progress=print) -> xr.Datase
         "symplectic_rhs_per_step": ((), rps),
         "cold_start_s": ((), cold), "warm_start_s": ((), warm),
     }
-    coords = {}
+    coords = {"cfl": [r[0] for r in cfl_rows]}
+    data["cfl_steps"] = (("cfl",), [r[1] for r in cfl_rows])
+    data["cfl_l1_error"] = (("cfl",), [r[2] for r in cfl_rows], {"long_name": "Taylor-Green L1 velocity error at "
+                                                                   "t = 2, res 40, RK4, delta+ shifting"})
+    data["cfl_cpu_s"] = (("cfl",), [r[3] for r in cfl_rows])
     if thr is not None:
         phases = list(thr)
         for k in ("1", "2", "default"):
@@ -207,6 +237,10 @@ def table(ds) -> str:
         ("symplectic + shifting RHS/step", f"{float(ds.symplectic_rhs_per_step):.2f}", "2"),
         ("cold start (empty caches)", f"{float(ds.cold_start_s):.1f} s (warm {float(ds.warm_start_s):.1f} s)", ""),
     ]
+    for c in ds.cfl.values:
+        s = ds.sel(cfl=c)
+        rows.append((f"RK4 CFL {c:g}, res 40, t = 2", f"L1 {float(s.cfl_l1_error):.4f}, {int(s.cfl_steps)} steps, "
+                     f"{float(s.cfl_cpu_s):.2f} CPU s", ""))
     if "load_phase" in ds.coords:
         for p in ds.load_phase.values:
             s = ds.sel(load_phase=p)
