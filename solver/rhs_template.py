@@ -33,6 +33,14 @@ HAS_KERNEL_CORRECTION = False
 HAS_LAPLACIAN_CORRECTION = False
 # --- end bindings ---
 
+# LLVM flags of the pair loops: "arcp" lets a division by a loop-invariant (1/rho_i) or by a
+# shared denominator (r^2 + eta^2 of MG and of the diffusion term) become one reciprocal and
+# products, "contract" fuses multiply-adds. No reassociation and no finite-math assumption: the
+# sums keep their order (thread counts give equal bits) and NaN checks keep working. Measured
+# (Taylor-Green res 80, scheme 5 + MG, one thread): 14.2 -> 11.5 ns per pair; results change
+# at round-off (the operator-equivalence tests compare to 1e-12).
+PAIR_LOOP_FASTMATH = {"arcp", "contract"}
+
 # the runtime parameter vector ``par`` (one layout for every compiled loop)
 from solver.params import (N_PAR, P_BACKGROUND, P_C0, P_DIFF_COEF, P_ETA2, P_H_INV, P_MU,  # noqa: F401
                            P_NORM_GRAD, P_NORM_W, P_RHO0, P_SUPPORT2, P_VISC_DIM_FACTOR)
@@ -43,7 +51,7 @@ from solver.physics import (antuono_correction_pair, molteni_colagrossi_pair, re
 from solver.physics import correction_matrix, corrected_difference, laplacian_moment_pair
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=PAIR_LOOP_FASTMATH)
 def pair_forces(pos, vel, rho, vol, mass, p, grad_rho, nbr, count, lengths, par, n_fluid,
                 acc, dq, visc_power, diff_power, grad_rho_next):
     """Momentum, density/volume evolution, viscous and diffusive terms of particle i.
@@ -301,7 +309,7 @@ def pair_forces_corrected(pos, vel, rho, vol, mass, p, grad_rho, corr, grad_u, l
             dq[i] = dq_i
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=PAIR_LOOP_FASTMATH)
 def kernel_sums(pos, weight, nbr, count, lengths, par, n_fluid, out):
     """``out_i = weight_i W(0) + sum_j weight_j W_ij``: the density summation (weight = m,
     scheme 1), the inverse volume (weight = 1, scheme 3) or the Shepard denominator (weight = V)."""
@@ -323,7 +331,7 @@ def kernel_sums(pos, weight, nbr, count, lengths, par, n_fluid, out):
         out[i] = s
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=PAIR_LOOP_FASTMATH)
 def renormalised_gradient(pos, field, vol, nbr, count, lengths, par, n_fluid, out):
     """``<grad f>^L_i = L_i sum_j (f_j - f_i) grad_i W_ij V_j``,
     ``L_i = [sum_j grad_i W_ij (x) (r_j - r_i) V_j]^-1`` (Antuono et al. 2010), exact for
@@ -366,7 +374,7 @@ def pressures(rho, rho0, c0, p_background, n, out):
         out[i] = pressure_of(rho[i], rho0, c0, p_background)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=PAIR_LOOP_FASTMATH)
 def surface_and_shifting_terms(pos, vol, nbr, count, lengths, par, n_fluid, w_dx, shift_r, shift_n,
                                div_r, moment, shift):
     """Per fluid particle, in one pass over the neighbours:
