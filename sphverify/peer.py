@@ -82,7 +82,7 @@ PYSPH_U = 1.0
 COMMON = "--integrator rk4 --cfl 2 --hdx 2 --shifting delta-plus"
 DEFAULT_OURS = (
     f"--scheme 5 --resolution 40 {COMMON}",
-    f"--scheme 5 --resolution 50 {COMMON}",
+    f"--scheme 5 --resolution 50 {COMMON} --diffusion antuono",  # without diffusion: 0.056 (rows collapse)
     f"--scheme 5 --resolution 40 {COMMON} --diffusion antuono",
     f"--scheme 4 --resolution 44 {COMMON}",
 )
