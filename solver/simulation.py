@@ -309,11 +309,10 @@ class Simulation:
         self.skin = float(skin) * self.h
         box.check_radius(self.radius + self.skin)
         self.rho_band = (density_band[0] * eos.rho0, density_band[1] * eos.rho0)
-        # default: the thread policy (solver.threads: one thread for small runs, never more
-        # than the cores other processes leave free; measured crossover in its docstring)
-        # explicit threads: fixed; default: the policy's start, then a ThreadTuner keeps the
-        # count whose steps are fastest under the load of the moment (runs large enough to
-        # take threads at all)
+        # explicit threads: fixed. Default: the thread policy's start (solver.threads: one
+        # thread for small runs, never more than the cores other processes leave free), then a
+        # ThreadTuner keeps the count whose steps are fastest under the load of the moment
+        # (runs large enough to take threads at all)
         self.thread_tuner = None
         if threads:
             self.threads = int(threads)
@@ -474,7 +473,7 @@ class Simulation:
         when some particle has moved half the skin since the last build, or always with skin 0.
         Every pair-loop input passes here (``_extended``), so no evaluation -- a Runge-Kutta
         stage, a shifting iteration, a diagnostic -- reads a stale list, whatever the step
-        and the shift; the step-start rebuild (``_maybe_rebuild``) only makes this rare."""
+        and the shift (docs/performance.md)."""
         if self.skin == 0.0 or max_displacement(pos, self._pos_at_build, self.lengths) >= 0.5 * self.skin:
             self._build_neighbours(pos)
             self.n_stage_rebuilds += 1
