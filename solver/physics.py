@@ -220,9 +220,17 @@ class CorrectedLaplacianViscosity:
     ``<lap u>_i = (2 / tr N_i) 2 sum_j [r_ij . grad_i W_ij / (r^2 + eta^2)] (u_ij - G_i r_ij) V_j``
     (Morris pair of ``corrected_difference``; ``G_i`` the corrected velocity gradient): exact for
     linear fields on any particle set and for quadratic ones where ``N_i`` is isotropic, with
-    no eta bias (docs/corrected_scheme.md). Neither momentum nor angular momentum conserving."""
+    no eta bias (docs/corrected_scheme.md). Neither momentum nor angular momentum conserving.
+
+    ``order = 4`` removes the operator's leading smoothing error: on a set with isotropic
+    moments the sum is ``lap u + c h^2 lap^2 u + O(h^4)``, with
+    ``c h^2 = (1/16) sum_j w_ij r^4 / sum_j w_ij r^2`` (``w_ij = F r^2/(r^2 + eta^2) V_j``,
+    the Morris weights; ``laplacian_deconvolution_factor``), so the viscous term becomes
+    ``mu/rho (<lap u> - c h^2 <lap <lap u>>)`` (two more passes of the same operator per
+    right-hand side). ``order = 2`` is the plain corrected Laplacian."""
 
     mu: float
+    order: int = 2
     name: ClassVar[str] = "corrected"
     pair = staticmethod(morris_pair)
     conserves_angular_momentum: ClassVar[bool] = False
@@ -230,6 +238,8 @@ class CorrectedLaplacianViscosity:
     def __post_init__(self):
         if not self.mu >= 0:
             raise ValueError(f"viscosity mu must be >= 0, got {self.mu!r}")
+        if self.order not in (2, 4):
+            raise ValueError(f"viscosity: order of the corrected Laplacian must be 2 or 4, got {self.order!r}")
 
     def dynamic_viscosity(self, h, c0, rho0, dim):
         return self.mu
@@ -389,11 +399,17 @@ class IteratedShifting:
     distribution whose size does not depend on the speed of sound or the velocity. With
     ``correct`` the velocity and the evolved density are carried to the new positions by a
     first-order Taylor expansion with the corrected gradients at the old ones,
-    ``phi_i += <grad phi>^L_i . (r_i^new - r_i^old)``. Free-surface treatment as delta+."""
+    ``phi_i += <grad phi>^L_i . (r_i^new - r_i^old)``. Free-surface treatment as delta+.
+
+    With ``tolerance > 0`` the iteration stops before an iteration whose largest displacement
+    ``max_i |dr_i|`` is below ``tolerance * dx`` (that displacement is not applied; on a set
+    already uniform to the tolerance nothing moves and nothing is corrected), so ``iterations``
+    is the most per step. ``tolerance = 0`` (the default) is the fixed count."""
 
     iterations: int = 3
     coefficient: float = 0.1
     correct: bool = True
+    tolerance: float = 0.0
     R: float = 0.2
     n: int = 4
     surface_threshold: float = 1.5
@@ -406,6 +422,9 @@ class IteratedShifting:
             raise ValueError(f"shifting: iterations must be an integer in [1, 100], got {self.iterations!r}")
         if not 0 < self.coefficient <= 1:
             raise ValueError(f"shifting: coefficient must be in (0, 1], got {self.coefficient!r}")
+        if not (math.isfinite(self.tolerance) and 0 <= self.tolerance <= self.max_fraction):
+            raise ValueError(f"shifting: tolerance must be in [0, max_fraction = {self.max_fraction}] (units of dx), "
+                             f"got {self.tolerance!r}")
         if not 0 <= self.R <= 1 or self.n < 1:
             raise ValueError(f"shifting: R must be in [0, 1] and n >= 1, got R={self.R}, n={self.n}")
         if not 0 < self.surface_threshold <= self.surface_region <= 2:

@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from solver import rhs_template as T
-from solver.params import pair_parameters
+from solver.params import P_ETA2, pair_parameters
 from solver.eos import LinearEOS, TaitEOS
 from solver.integrators import Derivatives, OdeState, RungeKutta4, SymplecticVerlet, integrator_from_name
 from solver.kernels import Kernel, WendlandC2
@@ -305,6 +305,8 @@ class Simulation:
             raise ValueError(f"threads: must be in [1, {numba.config.NUMBA_NUM_THREADS}], got {threads!r}")
         numba.set_num_threads(self.threads)
         self.mu = 0.0 if viscosity is None else viscosity.dynamic_viscosity(self.h, eos.c0, eos.rho0, 2)
+        self._deconvolve_laplacian = isinstance(viscosity, CorrectedLaplacianViscosity) and viscosity.order == 4 \
+            and self.mu > 0
         self.rhs = self._build_rhs()
         self.par = self._parameters()
         self.lengths = box.periodic_lengths()
@@ -385,6 +387,9 @@ class Simulation:
             self._corr = np.zeros((n, 2, 2))
             self._grad_u = np.zeros((n, 2, 2))
             self._lap_norm = np.ones(n)
+            self._pv_scratch = np.zeros(n)
+        if self._deconvolve_laplacian:
+            self._deconvolution_ch2 = self.laplacian_deconvolution_factor()
 
     def _volume_matrix_masses(self, pos, rho_target):
         """Solve ``sum_j m_j W_ij = rho_i`` (the lecture's "volume matrix") so that the initial
@@ -517,6 +522,9 @@ class Simulation:
                                     self.lengths, self.par, n, acc, dq, self._pv, self._pd)
         else:
             R.pair_forces(*inputs, self.nbr, self.count, self.lengths, self.par, n, acc, dq, self._pv, self._pd)
+        pv_extra = 0.0
+        if self._deconvolve_laplacian:
+            pv_extra = self._laplacian_deconvolution(inputs, acc)
         if self.momentum_projection:
             acc -= (self.mass @ acc) / self.mass.sum()
         bf = self.body_force
@@ -525,9 +533,57 @@ class Simulation:
         elif isinstance(bf, CentralForce):
             _body_force_central(acc, y.pos, bf.omega**2, n)
         self.n_rhs += 1
-        pv = float(self._pv.sum()) if self.viscosity is not None else 0.0
+        pv = float(self._pv.sum()) + pv_extra if self.viscosity is not None else 0.0
         pd = float(self._pd.sum()) if self.diffusion is not None else 0.0
         return Derivatives(acc, dq if y.q is not None else None, pv, pd)
+
+    def _laplacian_deconvolution(self, inputs, acc):
+        """``CorrectedLaplacianViscosity(order=4)``: add ``-c h^2 mu/rho <lap <lap u>>`` to
+        ``acc`` (docs/corrected_scheme.md). Two more passes of the corrected loop with a uniform
+        (zero) pressure: the first gives ``a_v = mu/rho <lap u>``, the second the same operator
+        on ``a_v``. Returns the term's power ``-sum m u . term``."""
+        pos_all, vel_all, rho, vol, mass_all, p, grad_rho = inputs
+        n, R = self.n, self.rhs
+        zero_p = np.zeros_like(p)
+        scratch = np.empty(n)
+        corr, grad, norm = np.empty((n, 2, 2)), np.empty((n, 2, 2)), np.empty(n)
+        a_v = np.empty((n, 2))
+        R.correction_terms(pos_all, vel_all, vol, self.nbr, self.count, self.lengths, self.par, n, corr, grad, norm)
+        R.pair_forces_corrected(pos_all, vel_all, rho, vol, mass_all, zero_p, grad_rho, corr, grad, norm, self.nbr,
+                                self.count, self.lengths, self.par, n, a_v, scratch, self._pv_scratch, self._pd)
+        field = a_v if self.walls is None else self.walls.extend_velocities(self._ghost_sources, a_v)
+        field = np.ascontiguousarray(field)
+        a_vv = np.empty((n, 2))
+        R.correction_terms(pos_all, field, vol, self.nbr, self.count, self.lengths, self.par, n, corr, grad, norm)
+        R.pair_forces_corrected(pos_all, field, rho, vol, mass_all, zero_p, grad_rho, corr, grad, norm, self.nbr,
+                                self.count, self.lengths, self.par, n, a_vv, scratch, self._pv_scratch, self._pd)
+        # a_vv = mu/rho <lap a_v>: the term is -c h^2 <lap a_v> = -c h^2 (rho/mu) a_vv
+        term = (-self._deconvolution_ch2 * (rho[:n] / self.mu))[:, None] * a_vv
+        acc += term
+        return -float(np.sum(self.mass * np.einsum("ij,ij->i", vel_all[:n], term)))
+
+    def laplacian_deconvolution_factor(self):
+        """``c h^2 = (1/16) sum_j w r^4 / sum_j w r^2`` over the current set (mean over the
+        particles), ``w = F r^2/(r^2+eta^2) V_j``: the coefficient of the corrected Laplacian's
+        leading smoothing error ``c h^2 lap^2 u`` on a set with isotropic moments."""
+        pos_all = self._extended(self.state)[0]
+        vol = self.fields(self.state)[1]
+        k, h, eta2 = self.kernel, self.h, self.par[P_ETA2]
+        num = den = 0.0
+        for i in range(self.n):
+            js = self.nbr[i, : self.count[i]]
+            d = pos_all[i] - pos_all[js]
+            for a in range(2):
+                if self.lengths[a] > 0:
+                    d[:, a] -= self.lengths[a] * np.round(d[:, a] / self.lengths[a])
+            r2 = (d**2).sum(1)
+            keep = (r2 < self.radius**2) & (r2 > 0)
+            r2 = r2[keep]
+            F = k.grad_factor(np.sqrt(r2), h)
+            w = F * r2 / (r2 + eta2) * vol[js[keep] % self.n]
+            num += float(np.sum(w * r2 * r2))
+            den += float(np.sum(w * r2))
+        return num / den / 16.0
 
     # ---------------------------------------------------------------- time loop
     def _maybe_rebuild(self):
@@ -649,9 +705,10 @@ class Simulation:
     def _shift(self):
         sh = self.shifting
         y = self.state
-        if sh.correct:
-            grads = self.shift_gradients()
-            pos_old = y.pos.copy()
+        tol = getattr(sh, "tolerance", 0.0) * self.dx  # IteratedShifting only (0: fixed count)
+        grads = None
+        pos_old = y.pos.copy()
+        self.last_shift_iterations = 0
         for _ in range(sh.iterations):
             div_r, moment, shift = self.surface_terms()
             if isinstance(sh, IteratedShifting):
@@ -668,8 +725,14 @@ class Simulation:
             size = np.linalg.norm(dr, axis=1)
             big = size > cap
             dr[big] *= (cap / size[big])[:, None]
+            if tol > 0.0 and float(size.max(initial=0.0)) < tol:
+                break  # uniform to the tolerance: this and further iterations are not applied
+            if sh.correct and grads is None:  # at the positions before the first applied iteration
+                grads = self.shift_gradients()
             y.pos = y.pos + dr
-        if sh.correct:
+            self.last_shift_iterations += 1
+        self.shift_iterations_total = getattr(self, "shift_iterations_total", 0) + self.last_shift_iterations
+        if sh.correct and grads is not None:
             d = y.pos - pos_old  # never wrapped in between: no periodic jump
             du = np.column_stack([np.einsum("ij,ij->i", grads[0], d), np.einsum("ij,ij->i", grads[1], d)])
             if self.momentum_projection:

@@ -91,6 +91,8 @@ RUN_OPTIONS: tuple[Option, ...] = (
     Option("scheme", "5", str, "SPH scheme of docs/schemes.md, or 'corrected' (docs/corrected_scheme.md)",
            choices=tuple(ALL_SCHEMES)),
     Option("viscosity", "mg", str, "viscous term", choices=VISCOSITY_CHOICES),
+    Option("laplacian_order", 2, int, "order of --viscosity corrected: 2, or 4 (its leading smoothing error "
+           "removed by a second pass, docs/corrected_scheme.md)", choices=(2, 4)),
     Option("alpha", 0.1, float, "artificial-viscosity coefficient (with --viscosity artificial)", low=0.0, high=10.0),
     Option("kernel", "wendland-c2", str, "smoothing kernel", choices=tuple(KERNELS)),
     Option("integrator", "rk4", str, "time integrator", choices=tuple(INTEGRATORS)),
@@ -108,6 +110,8 @@ RUN_OPTIONS: tuple[Option, ...] = (
     Option("delta", 0.1, float, "delta-SPH coefficient", low=0.0, high=1.0),
     Option("shifting", "none", str, "particle shifting (delta+-SPH, Sun et al. 2017)", choices=SHIFTING_CHOICES),
     Option("shift_iterations", 3, int, "iterations of --shifting ipst per step", low=1, high=100),
+    Option("shift_tolerance", 0.0, float, "--shifting ipst stops iterating when the largest displacement is "
+           "below this fraction of dx (0: always --shift-iterations)", low=0.0, high=0.1),
     Option("shift_correction", "auto", str, "Taylor correction of velocity and density after a shift "
            "(auto: on for ipst, off for delta-plus)", choices=SWITCH_CHOICES),
     Option("kernel_correction", "auto", str, "first-order kernel-gradient correction L grad W of the "
@@ -185,6 +189,10 @@ class RunConfig:
                 if o[name] == "on":
                     raise ConfigError(f"--{name.replace('_', '-')}: on applies to the corrected scheme only, "
                                       f"not scheme {o['scheme']}")
+        if o["laplacian_order"] != 2 and o["viscosity"] != "corrected":
+            raise ConfigError("--laplacian-order: 4 applies to --viscosity corrected only")
+        if o["shift_tolerance"] > 0 and o["shifting"] != "ipst":
+            raise ConfigError("--shift-tolerance: applies to --shifting ipst only")
         if o["shift_correction"] == "on" and o["shifting"] == "none":
             raise ConfigError("--shift-correction: on needs --shifting delta-plus or ipst")
         if o["mass_init"] == "volume-matrix" and o["scheme"] != "1":

@@ -109,7 +109,7 @@ def build_simulation(case: Case, config: RunConfig) -> Simulation:
         "mg": MonaghanGingoldViscosity(mu=setup.viscosity_mu),
         "morris": MorrisViscosity(mu=setup.viscosity_mu),
         "artificial": ArtificialViscosity(alpha=config.alpha),
-        "corrected": CorrectedLaplacianViscosity(mu=setup.viscosity_mu),
+        "corrected": CorrectedLaplacianViscosity(mu=setup.viscosity_mu, order=config.laplacian_order),
     }[config.viscosity]
     diffusion = {
         "none": None,
@@ -120,7 +120,8 @@ def build_simulation(case: Case, config: RunConfig) -> Simulation:
     # corrected-scheme ingredients (docs/corrected_scheme.md): "auto" is each one's default
     correct = {"on": True, "off": False, "auto": config.shifting == "ipst"}[config.shift_correction]
     shifting = {"none": None, "delta-plus": DeltaPlusShifting(correct=correct),
-                "ipst": IteratedShifting(iterations=config.shift_iterations, correct=correct)}[config.shifting]
+                "ipst": IteratedShifting(iterations=config.shift_iterations, correct=correct,
+                                                  tolerance=config.shift_tolerance)}[config.shifting]
     corrected = _scheme_is_corrected(config.scheme)
     kernel_correction = {"on": True, "off": False, "auto": corrected}[config.kernel_correction]
     projection = {"on": True, "off": False,

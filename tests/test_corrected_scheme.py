@@ -199,3 +199,56 @@ def test_switches_reach_the_simulation():
                                                  shift_correction="off", shift_iterations=1))
     assert not (off.kernel_correction or off.momentum_projection or off.shifting.correct)
     assert off.shifting.iterations == 1 and not off.bindings["HAS_KERNEL_CORRECTION"]
+    assert off.shifting.tolerance == 0.0 and off.viscosity.order == 2 and not off._deconvolve_laplacian
+    on = build_simulation(case, RunConfig.build(case, **base, shift_tolerance=0.002, laplacian_order=4))
+    assert on.shifting.tolerance == 0.002 and on.viscosity.order == 4 and on._deconvolve_laplacian
+    with pytest.raises(ConfigError, match="laplacian-order"):
+        RunConfig.build(case, scheme="corrected", viscosity="mg", laplacian_order=4)
+    with pytest.raises(ConfigError, match="shift-tolerance"):
+        RunConfig.build(case, scheme="corrected", shifting="delta-plus", shift_tolerance=0.002)
+
+
+def test_shifting_to_a_tolerance_leaves_a_perfect_lattice_untouched():
+    """A perfect periodic lattice is uniform: with a tolerance the iteration stops before its
+    first displacement (a round-off one), so nothing moves and nothing is Taylor-corrected;
+    the fixed count applies the round-off shift. A perturbed set is still shifted."""
+    pset = _pset("box", 0.0)
+    moved = {}
+    for tol in (0.0, 1e-6):
+        sim = _simulation(pset, viscosity=CorrectedLaplacianViscosity(mu=0.01),
+                          shifting=IteratedShifting(iterations=3, tolerance=tol))
+        x0, u0, q0 = sim.state.pos.copy(), sim.state.vel.copy(), sim.state.q.copy()
+        sim._shift()
+        moved[tol] = (sim.last_shift_iterations, np.abs(sim.state.pos - x0).max())
+        if tol:
+            assert sim.last_shift_iterations == 0
+            assert np.array_equal(sim.state.pos, x0) and np.array_equal(sim.state.vel, u0)
+            assert np.array_equal(sim.state.q, q0)
+    assert moved[0.0][0] == 3 and moved[0.0][1] < 1e-12 * sim.dx, moved
+    sim = _simulation(_pset("box", 0.1), shifting=IteratedShifting(iterations=3, tolerance=1e-6))
+    x0 = sim.state.pos.copy()
+    sim._shift()
+    assert sim.last_shift_iterations >= 1 and np.abs(sim.state.pos - x0).max() > 1e-4 * sim.dx
+
+
+def test_fourth_order_laplacian_removes_the_leading_smoothing_error():
+    """On the lattice the corrected Laplacian of a Fourier mode is ``-k^2 (1 - c (kh)^2 + ...)``;
+    ``order=4`` subtracts ``c h^2 lap^2 u`` with ``c`` from the kernel's moments, so the
+    relative error of the mode's decay rate falls from O((kh)^2) to O((kh)^4): measured 2.2e-2
+    -> 6.6e-4 (quintic spline h/dx 1.2, res 25), here (Wendland C2, h/dx 2, res 20, kh = 0.89)
+    5.4e-2 -> 3.8e-3. The factor predicts the plain operator's error (5.5e-2) to 10 %."""
+    pset = _pset("box", 0.0)
+    k = 2 * np.pi
+    x, y = pset.pos.T
+    vel = np.column_stack([-np.cos(k * x) * np.sin(k * y), np.sin(k * x) * np.cos(k * y)])
+    err = {}
+    for order in (2, 4):
+        sim = _simulation(pset, vel=vel, rho=np.ones(len(x)),
+                          viscosity=CorrectedLaplacianViscosity(mu=0.1, order=order))
+        acc, u = sim.derivatives(sim.state).acc, sim.state.vel  # (the state is in cell order)
+        rate = float(np.sum(acc * u) / np.sum(u * u)) / 0.1
+        err[order] = rate / (-2 * k * k) - 1
+        if order == 4:
+            ch2 = sim._deconvolution_ch2
+    assert abs(err[2] + ch2 * 2 * k * k) < 0.1 * abs(err[2]), (err, ch2)
+    assert abs(err[4]) < 0.1 * abs(err[2]), err
