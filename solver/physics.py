@@ -404,12 +404,14 @@ class IteratedShifting:
     With ``tolerance > 0`` the iteration stops before an iteration whose largest displacement
     ``max_i |dr_i|`` is below ``tolerance * dx`` (that displacement is not applied; on a set
     already uniform to the tolerance nothing moves and nothing is corrected), so ``iterations``
-    is the most per step. ``tolerance = 0`` (the default) is the fixed count."""
+    is the most per step. ``tolerance = 0`` (the default) is the fixed count. With ``every = k``
+    the shift runs after every k-th step only (1, the default: every step)."""
 
     iterations: int = 3
     coefficient: float = 0.1
     correct: bool = True
     tolerance: float = 0.0
+    every: int = 1
     R: float = 0.2
     n: int = 4
     surface_threshold: float = 1.5
@@ -422,6 +424,8 @@ class IteratedShifting:
             raise ValueError(f"shifting: iterations must be an integer in [1, 100], got {self.iterations!r}")
         if not 0 < self.coefficient <= 1:
             raise ValueError(f"shifting: coefficient must be in (0, 1], got {self.coefficient!r}")
+        if not (isinstance(self.every, int) and 1 <= self.every <= 1000):
+            raise ValueError(f"shifting: every must be an integer in [1, 1000] (steps), got {self.every!r}")
         if not (math.isfinite(self.tolerance) and 0 <= self.tolerance <= self.max_fraction):
             raise ValueError(f"shifting: tolerance must be in [0, max_fraction = {self.max_fraction}] (units of dx), "
                              f"got {self.tolerance!r}")

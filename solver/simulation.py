@@ -307,6 +307,9 @@ class Simulation:
         self.mu = 0.0 if viscosity is None else viscosity.dynamic_viscosity(self.h, eos.c0, eos.rho0, 2)
         self._deconvolve_laplacian = isinstance(viscosity, CorrectedLaplacianViscosity) and viscosity.order == 4 \
             and self.mu > 0
+        if self._deconvolve_laplacian and walls is not None:
+            raise ValueError("viscosity: the fourth-order corrected Laplacian is for periodic or free sets, not "
+                             "with walls (its second pass would need a wall condition for lap u)")
         self.rhs = self._build_rhs()
         self.par = self._parameters()
         self.lengths = box.periodic_lengths()
@@ -388,6 +391,7 @@ class Simulation:
             self._grad_u = np.zeros((n, 2, 2))
             self._lap_norm = np.ones(n)
             self._pv_scratch = np.zeros(n)
+            self._pd_scratch = np.zeros(n)
         if self._deconvolve_laplacian:
             self._deconvolution_ch2 = self.laplacian_deconvolution_factor()
 
@@ -550,13 +554,12 @@ class Simulation:
         a_v = np.empty((n, 2))
         R.correction_terms(pos_all, vel_all, vol, self.nbr, self.count, self.lengths, self.par, n, corr, grad, norm)
         R.pair_forces_corrected(pos_all, vel_all, rho, vol, mass_all, zero_p, grad_rho, corr, grad, norm, self.nbr,
-                                self.count, self.lengths, self.par, n, a_v, scratch, self._pv_scratch, self._pd)
-        field = a_v if self.walls is None else self.walls.extend_velocities(self._ghost_sources, a_v)
-        field = np.ascontiguousarray(field)
+                                self.count, self.lengths, self.par, n, a_v, scratch, self._pv_scratch, self._pd_scratch)
+        field = a_v  # no ghosts (refused with walls)
         a_vv = np.empty((n, 2))
         R.correction_terms(pos_all, field, vol, self.nbr, self.count, self.lengths, self.par, n, corr, grad, norm)
         R.pair_forces_corrected(pos_all, field, rho, vol, mass_all, zero_p, grad_rho, corr, grad, norm, self.nbr,
-                                self.count, self.lengths, self.par, n, a_vv, scratch, self._pv_scratch, self._pd)
+                                self.count, self.lengths, self.par, n, a_vv, scratch, self._pv_scratch, self._pd_scratch)
         # a_vv = mu/rho <lap a_v>: the term is -c h^2 <lap a_v> = -c h^2 (rho/mu) a_vv
         term = (-self._deconvolution_ch2 * (rho[:n] / self.mu))[:, None] * a_vv
         acc += term
@@ -653,7 +656,7 @@ class Simulation:
         self._maybe_rebuild()
         previous = self.state
         self.state = self.integrator.step(self.derivatives, self.state, self.dt, self._integrator_cache)
-        if self.shifting is not None:
+        if self.shifting is not None and (self.step_count + 1) % getattr(self.shifting, "every", 1) == 0:
             self._shift()
             self._integrator_cache.clear()  # the cached derivatives belong to unshifted positions
         self.step_count += 1

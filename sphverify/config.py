@@ -110,6 +110,7 @@ RUN_OPTIONS: tuple[Option, ...] = (
     Option("delta", 0.1, float, "delta-SPH coefficient", low=0.0, high=1.0),
     Option("shifting", "none", str, "particle shifting (delta+-SPH, Sun et al. 2017)", choices=SHIFTING_CHOICES),
     Option("shift_iterations", 3, int, "iterations of --shifting ipst per step", low=1, high=100),
+    Option("shift_every", 1, int, "--shifting ipst after every k-th step only (1: every step)", low=1, high=1000),
     Option("shift_tolerance", 0.0, float, "--shifting ipst stops iterating when the largest displacement is "
            "below this fraction of dx (0: always --shift-iterations)", low=0.0, high=0.1),
     Option("shift_correction", "auto", str, "Taylor correction of velocity and density after a shift "
@@ -193,6 +194,8 @@ class RunConfig:
             raise ConfigError("--laplacian-order: 4 applies to --viscosity corrected only")
         if o["shift_tolerance"] > 0 and o["shifting"] != "ipst":
             raise ConfigError("--shift-tolerance: applies to --shifting ipst only")
+        if o["shift_every"] != 1 and o["shifting"] != "ipst":
+            raise ConfigError("--shift-every: applies to --shifting ipst only")
         if o["shift_correction"] == "on" and o["shifting"] == "none":
             raise ConfigError("--shift-correction: on needs --shifting delta-plus or ipst")
         if o["mass_init"] == "volume-matrix" and o["scheme"] != "1":

@@ -200,8 +200,18 @@ def test_switches_reach_the_simulation():
     assert not (off.kernel_correction or off.momentum_projection or off.shifting.correct)
     assert off.shifting.iterations == 1 and not off.bindings["HAS_KERNEL_CORRECTION"]
     assert off.shifting.tolerance == 0.0 and off.viscosity.order == 2 and not off._deconvolve_laplacian
-    on = build_simulation(case, RunConfig.build(case, **base, shift_tolerance=0.002, laplacian_order=4))
+    assert off.shifting.every == 1
+    on = build_simulation(case, RunConfig.build(case, **base, shift_tolerance=0.002, laplacian_order=4,
+                                                shift_every=4))
     assert on.shifting.tolerance == 0.002 and on.viscosity.order == 4 and on._deconvolve_laplacian
+    assert on.shifting.every == 4
+    x0 = on.state.pos.copy()
+    for k in range(4):  # the lattice is disordered by the flow; the shift runs after step 4 only
+        on.step()
+        assert (getattr(on, "last_shift_iterations", None) is not None) == (k == 3)
+    with pytest.raises(ConfigError, match="shift-every"):
+        RunConfig.build(case, scheme="corrected", shifting="delta-plus", shift_every=2)
+    assert np.abs(on.state.pos - x0).max() > 0
     with pytest.raises(ConfigError, match="laplacian-order"):
         RunConfig.build(case, scheme="corrected", viscosity="mg", laplacian_order=4)
     with pytest.raises(ConfigError, match="shift-tolerance"):
