@@ -405,13 +405,17 @@ class IteratedShifting:
     ``max_i |dr_i|`` is below ``tolerance * dx`` (that displacement is not applied; on a set
     already uniform to the tolerance nothing moves and nothing is corrected), so ``iterations``
     is the most per step. ``tolerance = 0`` (the default) is the fixed count. With ``every = k``
-    the shift runs after every k-th step only (1, the default: every step)."""
+    the shift runs after every k-th step only (1, the default: every step). ``taylor_order = 2``
+    adds the second-order term of the correction, ``phi_i += (1/2) dr^T H_i dr`` with ``H_i`` the
+    corrected gradient of the corrected gradient (symmetrised), at the old positions: without it
+    every shift leaves ``-(1/2) dr^T H dr``, on average ``-|dr|^2/4 lap phi``, an anti-diffusion."""
 
     iterations: int = 3
     coefficient: float = 0.1
     correct: bool = True
     tolerance: float = 0.0
     every: int = 1
+    taylor_order: int = 1
     R: float = 0.2
     n: int = 4
     surface_threshold: float = 1.5
@@ -424,6 +428,8 @@ class IteratedShifting:
             raise ValueError(f"shifting: iterations must be an integer in [1, 100], got {self.iterations!r}")
         if not 0 < self.coefficient <= 1:
             raise ValueError(f"shifting: coefficient must be in (0, 1], got {self.coefficient!r}")
+        if self.taylor_order not in (1, 2):
+            raise ValueError(f"shifting: taylor_order must be 1 or 2, got {self.taylor_order!r}")
         if not (isinstance(self.every, int) and 1 <= self.every <= 1000):
             raise ValueError(f"shifting: every must be an integer in [1, 1000] (steps), got {self.every!r}")
         if not (math.isfinite(self.tolerance) and 0 <= self.tolerance <= self.max_fraction):

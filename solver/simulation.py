@@ -307,6 +307,9 @@ class Simulation:
         self.mu = 0.0 if viscosity is None else viscosity.dynamic_viscosity(self.h, eos.c0, eos.rho0, 2)
         self._deconvolve_laplacian = isinstance(viscosity, CorrectedLaplacianViscosity) and viscosity.order == 4 \
             and self.mu > 0
+        if walls is not None and getattr(shifting, "taylor_order", 1) == 2:
+            raise ValueError("shifting: the second-order Taylor correction is for periodic or free sets, not with "
+                             "walls (the Hessian pass has no ghost values)")
         if self._deconvolve_laplacian and walls is not None:
             raise ValueError("viscosity: the fourth-order corrected Laplacian is for periodic or free sets, not "
                              "with walls (its second pass would need a wall condition for lap u)")
@@ -705,6 +708,23 @@ class Simulation:
             out.append(g)
         return out
 
+    def shift_hessians(self, grads):
+        """Symmetrised corrected Hessians ``H_i[a, b] = <d/dx_b <d phi/dx_a>>`` of the fields of
+        ``shift_gradients`` (``grads``: their gradients), for the second-order Taylor correction."""
+        y = self.state
+        pos_all, _, _, vol = self.pair_inputs(y)[:4]
+        n, R = self.n, self.rhs
+        out = []
+        for g in grads:
+            H = np.empty((n, 2, 2))
+            row = np.empty((n, 2))
+            for a in range(2):
+                field = np.ascontiguousarray(g[:, a])  # no ghosts: walls refuse taylor_order 2
+                R.renormalised_gradient(pos_all, field, vol, self.nbr, self.count, self.lengths, self.par, n, row)
+                H[:, a, :] = row
+            out.append(0.5 * (H + H.transpose(0, 2, 1)))
+        return out
+
     def _shift(self):
         sh = self.shifting
         y = self.state
@@ -732,17 +752,25 @@ class Simulation:
                 break  # uniform to the tolerance: this and further iterations are not applied
             if sh.correct and grads is None:  # at the positions before the first applied iteration
                 grads = self.shift_gradients()
+                if getattr(sh, "taylor_order", 1) == 2:
+                    hessians = self.shift_hessians(grads)
             y.pos = y.pos + dr
             self.last_shift_iterations += 1
         self.shift_iterations_total = getattr(self, "shift_iterations_total", 0) + self.last_shift_iterations
         if sh.correct and grads is not None:
             d = y.pos - pos_old  # never wrapped in between: no periodic jump
             du = np.column_stack([np.einsum("ij,ij->i", grads[0], d), np.einsum("ij,ij->i", grads[1], d)])
+            dq = np.einsum("ij,ij->i", grads[2], d) if y.q is not None else None
+            if getattr(sh, "taylor_order", 1) == 2:
+                second = [0.5 * np.einsum("ij,ijk,ik->i", d, H, d) for H in hessians]
+                du += np.column_stack(second[:2])
+                if y.q is not None:
+                    dq += second[2]
             if self.momentum_projection:
                 du -= (self.mass @ du) / self.mass.sum()
             y.vel = y.vel + du
             if y.q is not None:
-                y.q = y.q + np.einsum("ij,ij->i", grads[2], d)
+                y.q = y.q + dq
 
     def count_pairs(self):
         """Number of (i, j) pairs inside the kernel support (for ns-per-pair figures)."""

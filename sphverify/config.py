@@ -111,6 +111,8 @@ RUN_OPTIONS: tuple[Option, ...] = (
     Option("shifting", "none", str, "particle shifting (delta+-SPH, Sun et al. 2017)", choices=SHIFTING_CHOICES),
     Option("shift_iterations", 3, int, "iterations of --shifting ipst per step", low=1, high=100),
     Option("shift_every", 1, int, "--shifting ipst after every k-th step only (1: every step)", low=1, high=1000),
+    Option("shift_taylor_order", 1, int, "order of the Taylor correction after --shifting ipst: 1, or 2 "
+           "(with the corrected Hessian)", choices=(1, 2)),
     Option("shift_tolerance", 0.0, float, "--shifting ipst stops iterating when the largest displacement is "
            "below this fraction of dx (0: always --shift-iterations)", low=0.0, high=0.1),
     Option("shift_correction", "auto", str, "Taylor correction of velocity and density after a shift "
@@ -194,6 +196,8 @@ class RunConfig:
             raise ConfigError("--laplacian-order: 4 applies to --viscosity corrected only")
         if o["shift_tolerance"] > 0 and o["shifting"] != "ipst":
             raise ConfigError("--shift-tolerance: applies to --shifting ipst only")
+        if o["shift_taylor_order"] != 1 and o["shifting"] != "ipst":
+            raise ConfigError("--shift-taylor-order: applies to --shifting ipst only")
         if o["shift_every"] != 1 and o["shifting"] != "ipst":
             raise ConfigError("--shift-every: applies to --shifting ipst only")
         if o["shift_correction"] == "on" and o["shifting"] == "none":

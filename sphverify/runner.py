@@ -121,7 +121,8 @@ def build_simulation(case: Case, config: RunConfig) -> Simulation:
     correct = {"on": True, "off": False, "auto": config.shifting == "ipst"}[config.shift_correction]
     shifting = {"none": None, "delta-plus": DeltaPlusShifting(correct=correct),
                 "ipst": IteratedShifting(iterations=config.shift_iterations, correct=correct,
-                                                  tolerance=config.shift_tolerance, every=config.shift_every)}[config.shifting]
+                                                  tolerance=config.shift_tolerance, every=config.shift_every,
+                                                  taylor_order=config.shift_taylor_order)}[config.shifting]
     corrected = _scheme_is_corrected(config.scheme)
     kernel_correction = {"on": True, "off": False, "auto": corrected}[config.kernel_correction]
     projection = {"on": True, "off": False,

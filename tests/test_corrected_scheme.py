@@ -262,3 +262,28 @@ def test_fourth_order_laplacian_removes_the_leading_smoothing_error():
             ch2 = sim._deconvolution_ch2
     assert abs(err[2] + ch2 * 2 * k * k) < 0.1 * abs(err[2]), (err, ch2)
     assert abs(err[4]) < 0.1 * abs(err[2]), err
+
+
+def test_second_order_taylor_correction_uses_the_exact_hessian_of_a_quadratic_on_the_lattice():
+    """``taylor_order=2`` adds ``dr^T H dr / 2`` with ``H`` the corrected gradient of the
+    corrected gradient: exact for a quadratic field on the lattice (interior of the periodic box,
+    where the field is smooth). On a perturbed set the corrected gradient of a quadratic is
+    itself in error by O(h disorder |H|), which dominates the shift's second-order remainder:
+    there the second-order term lowers the error after a shift, measured 6.1e-6 -> 3.6e-6."""
+    quad = lambda c: np.column_stack([c[:, 0] ** 2 - 0.5 * c[:, 0] * c[:, 1], 0.3 * c[:, 1] ** 2 + c[:, 0]])  # noqa: E731
+    sim = _simulation(_pset("box", 0.0), shifting=IteratedShifting(iterations=3, taylor_order=2))
+    c = sim.state.pos - 0.5
+    sim.state.vel = quad(c)
+    hess = sim.shift_hessians(sim.shift_gradients())
+    inner = np.all(np.abs(c) < 0.5 - 2 * KERNEL.radius(sim.h), axis=1)  # two supports from the seam
+    _close(hess[0][inner], np.broadcast_to([[2.0, -0.5], [-0.5, 0.0]], (inner.sum(), 2, 2)), 1e-9)
+    _close(hess[1][inner], np.broadcast_to([[0.0, 0.0], [0.0, 0.6]], (inner.sum(), 2, 2)), 1e-9)
+    err = {}
+    for order in (1, 2):
+        sim = _simulation(_pset("box", 0.1), shifting=IteratedShifting(iterations=3, taylor_order=order))
+        x0 = sim.state.pos.copy()
+        sim.state.vel = quad(x0 - 0.5)
+        sim._shift()
+        inner = np.all(np.abs(x0 - 0.5) < 0.25, axis=1)
+        err[order] = np.abs(sim.state.vel[inner] - quad(sim.state.pos - 0.5)[inner]).max()
+    assert err[2] < 0.8 * err[1], err
