@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from solver import rhs_template as T
-from solver.params import pair_parameters
+from solver.params import P_ETA2, pair_parameters
 from solver.eos import LinearEOS, TaitEOS
 from solver.integrators import Derivatives, OdeState, RungeKutta4, SymplecticVerlet, integrator_from_name
 from solver.kernels import Kernel, WendlandC2
@@ -329,6 +329,14 @@ class Simulation:
         if self._lagged_gradient and (self.scheme.corrected or isinstance(viscosity, CorrectedLaplacianViscosity)):
             raise ValueError("diffusion: the lagged Antuono gradient is built into the lecture schemes' force loop; "
                              "use 'antuono' with the corrected scheme")
+        self._deconvolve_laplacian = isinstance(viscosity, CorrectedLaplacianViscosity) and viscosity.order == 4 \
+            and self.mu > 0
+        if walls is not None and getattr(shifting, "taylor_order", 1) == 2:
+            raise ValueError("shifting: the second-order Taylor correction is for periodic or free sets, not with "
+                             "walls (the Hessian pass has no ghost values)")
+        if self._deconvolve_laplacian and walls is not None:
+            raise ValueError("viscosity: the fourth-order corrected Laplacian is for periodic or free sets, not "
+                             "with walls (its second pass would need a wall condition for lap u)")
         self.rhs = self._build_rhs()
         self.par = self._parameters()
         self.lengths = box.periodic_lengths()
@@ -416,6 +424,10 @@ class Simulation:
             self._corr = np.zeros((n, 2, 2))
             self._grad_u = np.zeros((n, 2, 2))
             self._lap_norm = np.ones(n)
+            self._pv_scratch = np.zeros(n)
+            self._pd_scratch = np.zeros(n)
+        if self._deconvolve_laplacian:
+            self._deconvolution_ch2 = self.laplacian_deconvolution_factor()
 
     def _volume_matrix_masses(self, pos, rho_target):
         """Solve ``sum_j m_j W_ij = rho_i`` (the lecture's "volume matrix") so that the initial
@@ -568,6 +580,9 @@ class Simulation:
                           grad_next)
             if self._lagged_gradient:
                 self._grad_rho_lagged = grad_next
+        pv_extra = 0.0
+        if self._deconvolve_laplacian:
+            pv_extra = self._laplacian_deconvolution(inputs, acc)
         if self.momentum_projection:
             acc -= (self.mass @ acc) / self.mass.sum()
         bf = self.body_force
@@ -576,9 +591,56 @@ class Simulation:
         elif isinstance(bf, CentralForce):
             _body_force_central(acc, y.pos, bf.omega**2, n)
         self.n_rhs += 1
-        pv = float(self._pv.sum()) if self.viscosity is not None else 0.0
+        pv = float(self._pv.sum()) + pv_extra if self.viscosity is not None else 0.0
         pd = float(self._pd.sum()) if self.diffusion is not None else 0.0
         return Derivatives(acc, dq if y.q is not None else None, pv, pd)
+
+    def _laplacian_deconvolution(self, inputs, acc):
+        """``CorrectedLaplacianViscosity(order=4)``: add ``-c h^2 mu/rho <lap <lap u>>`` to
+        ``acc`` (docs/corrected_scheme.md). Two more passes of the corrected loop with a uniform
+        (zero) pressure: the first gives ``a_v = mu/rho <lap u>``, the second the same operator
+        on ``a_v``. Returns the term's power ``-sum m u . term``."""
+        pos_all, vel_all, rho, vol, mass_all, p, grad_rho = inputs
+        n, R = self.n, self.rhs
+        zero_p = np.zeros_like(p)
+        scratch = np.empty(n)
+        corr, grad, norm = np.empty((n, 2, 2)), np.empty((n, 2, 2)), np.empty(n)
+        a_v = np.empty((n, 2))
+        R.correction_terms(pos_all, vel_all, vol, self.nbr, self.count, self.lengths, self.par, n, corr, grad, norm)
+        R.pair_forces_corrected(pos_all, vel_all, rho, vol, mass_all, zero_p, grad_rho, corr, grad, norm, self.nbr,
+                                self.count, self.lengths, self.par, n, a_v, scratch, self._pv_scratch, self._pd_scratch)
+        field = a_v  # no ghosts (refused with walls)
+        a_vv = np.empty((n, 2))
+        R.correction_terms(pos_all, field, vol, self.nbr, self.count, self.lengths, self.par, n, corr, grad, norm)
+        R.pair_forces_corrected(pos_all, field, rho, vol, mass_all, zero_p, grad_rho, corr, grad, norm, self.nbr,
+                                self.count, self.lengths, self.par, n, a_vv, scratch, self._pv_scratch, self._pd_scratch)
+        # a_vv = mu/rho <lap a_v>: the term is -c h^2 <lap a_v> = -c h^2 (rho/mu) a_vv
+        term = (-self._deconvolution_ch2 * (rho[:n] / self.mu))[:, None] * a_vv
+        acc += term
+        return -float(np.sum(self.mass * np.einsum("ij,ij->i", vel_all[:n], term)))
+
+    def laplacian_deconvolution_factor(self):
+        """``c h^2 = (1/16) sum_j w r^4 / sum_j w r^2`` over the current set (mean over the
+        particles), ``w = F r^2/(r^2+eta^2) V_j``: the coefficient of the corrected Laplacian's
+        leading smoothing error ``c h^2 lap^2 u`` on a set with isotropic moments."""
+        pos_all = self._extended(self.state)[0]
+        vol = self.fields(self.state)[1]
+        k, h, eta2 = self.kernel, self.h, self.par[P_ETA2]
+        num = den = 0.0
+        for i in range(self.n):
+            js = self.nbr[i, : self.count[i]]
+            d = pos_all[i] - pos_all[js]
+            for a in range(2):
+                if self.lengths[a] > 0:
+                    d[:, a] -= self.lengths[a] * np.round(d[:, a] / self.lengths[a])
+            r2 = (d**2).sum(1)
+            keep = (r2 < self.radius**2) & (r2 > 0)
+            r2 = r2[keep]
+            F = k.grad_factor(np.sqrt(r2), h)
+            w = F * r2 / (r2 + eta2) * vol[js[keep] % self.n]
+            num += float(np.sum(w * r2 * r2))
+            den += float(np.sum(w * r2))
+        return num / den / 16.0
 
     # ---------------------------------------------------------------- time loop
     def _maybe_rebuild(self):
@@ -646,7 +708,8 @@ class Simulation:
         numba.set_num_threads(self.threads)  # another Simulation in this process may have changed it
         self._maybe_rebuild()
         previous = self.state
-        if self.shifting is not None and isinstance(self.integrator, SymplecticVerlet):
+        shift_now = self.shifting is not None and (self.step_count + 1) % getattr(self.shifting, "every", 1) == 0
+        if shift_now and isinstance(self.integrator, SymplecticVerlet):
             # shifted after the drift, before the step's last evaluation: that evaluation is
             # then at the final positions and serves as the next step's first kick (2 RHS per
             # step; reusing an evaluation from before a shift instead raised Taylor-Green's
@@ -655,7 +718,7 @@ class Simulation:
                                               adjust=self._timed_shift)
         else:
             self.state = self.integrator.step(self.derivatives, self.state, self.dt, self._integrator_cache)
-            if self.shifting is not None:
+            if shift_now:
                 self._timed_shift(self.state)
                 self._integrator_cache.clear()  # the cached derivatives belong to unshifted positions
         self.step_count += 1
@@ -712,13 +775,32 @@ class Simulation:
             out.append(g)
         return out
 
+    def shift_hessians(self, grads, y: OdeState | None = None):
+        """Symmetrised corrected Hessians ``H_i[a, b] = <d/dx_b <d phi/dx_a>>`` of the fields of
+        ``shift_gradients`` (``grads``: their gradients), for the second-order Taylor correction;
+        of the current state, or of ``y``."""
+        y = self.state if y is None else y
+        pos_all, _, _, vol = self.pair_inputs(y)[:4]
+        n, R = self.n, self.rhs
+        out = []
+        for g in grads:
+            H = np.empty((n, 2, 2))
+            row = np.empty((n, 2))
+            for a in range(2):
+                field = np.ascontiguousarray(g[:, a])  # no ghosts: walls refuse taylor_order 2
+                R.renormalised_gradient(pos_all, field, vol, self.nbr, self.count, self.lengths, self.par, n, row)
+                H[:, a, :] = row
+            out.append(0.5 * (H + H.transpose(0, 2, 1)))
+        return out
+
     def _shift(self, y: OdeState | None = None):
         """Shift the particles of the current state, or of ``y``, in place (new arrays)."""
         sh = self.shifting
         y = self.state if y is None else y
-        if sh.correct:
-            grads = self.shift_gradients(y)
-            pos_old = y.pos.copy()
+        tol = getattr(sh, "tolerance", 0.0) * self.dx  # IteratedShifting only (0: fixed count)
+        grads = None
+        pos_old = y.pos.copy()
+        self.last_shift_iterations = 0
         for _ in range(sh.iterations):
             div_r, moment, shift = self.surface_terms(y)
             if isinstance(sh, IteratedShifting):
@@ -735,15 +817,29 @@ class Simulation:
             size = np.linalg.norm(dr, axis=1)
             big = size > cap
             dr[big] *= (cap / size[big])[:, None]
+            if tol > 0.0 and float(size.max(initial=0.0)) < tol:
+                break  # uniform to the tolerance: this and further iterations are not applied
+            if sh.correct and grads is None:  # at the positions before the first applied iteration
+                grads = self.shift_gradients(y)
+                if getattr(sh, "taylor_order", 1) == 2:
+                    hessians = self.shift_hessians(grads, y)
             y.pos = y.pos + dr
-        if sh.correct:
+            self.last_shift_iterations += 1
+        self.shift_iterations_total = getattr(self, "shift_iterations_total", 0) + self.last_shift_iterations
+        if sh.correct and grads is not None:
             d = y.pos - pos_old  # never wrapped in between: no periodic jump
             du = np.column_stack([np.einsum("ij,ij->i", grads[0], d), np.einsum("ij,ij->i", grads[1], d)])
+            dq = np.einsum("ij,ij->i", grads[2], d) if y.q is not None else None
+            if getattr(sh, "taylor_order", 1) == 2:
+                second = [0.5 * np.einsum("ij,ijk,ik->i", d, H, d) for H in hessians]
+                du += np.column_stack(second[:2])
+                if y.q is not None:
+                    dq += second[2]
             if self.momentum_projection:
                 du -= (self.mass @ du) / self.mass.sum()
             y.vel = y.vel + du
             if y.q is not None:
-                y.q = y.q + np.einsum("ij,ij->i", grads[2], d)
+                y.q = y.q + dq
 
     def count_pairs(self):
         """Number of (i, j) pairs inside the kernel support (for ns-per-pair figures)."""
