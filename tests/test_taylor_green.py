@@ -149,7 +149,7 @@ def test_disabled_physics_is_compiled_out():
         y, n = sim.state, sim.n
         rho, vol, p = sim.fields(y)
         fresh(y.pos, y.vel, rho, vol, sim.mass, p, sim._grad_rho, sim.nbr, sim.count, sim.lengths, sim.par, n,
-              np.empty((n, 2)), np.empty(n), np.empty(n), np.empty(n))
+              np.empty((n, 2)), np.empty(n), np.empty(n), np.empty(n), np.empty((n, 2)))
         ir = "\n".join(fresh.inspect_llvm().values())
         counts[visc] = ir.count(" fdiv ")
     assert counts["none"] < counts["mg"], counts
