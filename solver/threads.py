@@ -135,7 +135,8 @@ class ThreadTuner:
     ``probe_interval`` epochs the other count runs a probe of an eighth of an epoch, and the faster
     (by more than ``SWITCH_MARGIN``) is kept. A probe that loses doubles the interval (up to
     ``MAX_PROBE_INTERVAL`` epochs), so on a steady machine the losing count costs at most
-    ``log2`` of the run's epochs; a probe that wins resets it. The first step (compilation,
+    ``log2`` of the run's epochs; a probe that wins resets it, and so does an epoch 30 % slower
+    than the one before (the load changed: the other count is probed at once). The first step (compilation,
     cache loading) is not timed. The thread count never changes a run's numbers (the pair
     loops are gathers), only its wall time.
     """
@@ -143,6 +144,7 @@ class ThreadTuner:
     EPOCH_S = 0.25
     MIN_EPOCH_STEPS = 2
     SWITCH_MARGIN = 0.05
+    SLOWDOWN = 1.3  # an epoch this much slower than the last one triggers a probe at once
     FIRST_PROBE_INTERVAL = 2
     MAX_PROBE_INTERVAL = 128
 
@@ -160,6 +162,7 @@ class ThreadTuner:
         self._n = 0
         self._t = 0.0
         self._skipped_first = False
+        self._last_epoch = None  # seconds per step of the last full epoch of the current count
         self.switches = 0
 
     def record(self, seconds: float) -> int:
@@ -187,8 +190,16 @@ class ThreadTuner:
             if self.current != champion:
                 self.switches += 1
             self._epochs_since_probe = 0
+            self._last_epoch = self.estimate[self.current]
             return self.current
         self._epochs_since_probe += 1
+        previous = self._last_epoch
+        self._last_epoch = per_step
+        if previous is not None and per_step > self.SLOWDOWN * previous:
+            # the load changed under the run (e.g. another process started): probe now,
+            # not after a backed-off interval
+            self.probe_interval = self.FIRST_PROBE_INTERVAL
+            self._epochs_since_probe = self.probe_interval
         if self._epochs_since_probe >= self.probe_interval:
             self._probing = True
             self.current, self.other = self.other, self.current

@@ -130,7 +130,7 @@ def _competitor():
     return subprocess.Popen([sys.executable, "-c", "while True: pass"])
 
 
-def thread_ratios(resolution=100, repeats=5, sample_s=1.0):
+def thread_ratios(resolution=100, repeats=5, sample_s=2.0):
     """Seconds per step of 1 thread, 2 threads and the default (tuned), quiet and under one
     competing busy process. Scheme 5 + MG, RK4, no shifting (the default study's run)."""
     import numba
@@ -140,12 +140,12 @@ def thread_ratios(resolution=100, repeats=5, sample_s=1.0):
     opts = dict(shifting="none", cfl=0.5, hdx=2.0)
     result = {}
     for phase in ("quiet", "one busy process"):
-        sims = {"1": _sim(resolution, 1, **opts), "2": _sim(resolution, 2, **opts),
-                "default": _sim(resolution, None, **opts)}
         proc = _competitor() if phase != "quiet" else None
         try:
             if proc is not None:
-                time.sleep(0.5)
+                time.sleep(1.0)  # the runs start on a machine already loaded, as a user's would
+            sims = {"1": _sim(resolution, 1, **opts), "2": _sim(resolution, 2, **opts),
+                    "default": _sim(resolution, None, **opts)}
             load = _load()
             t = _round_robin(sims, repeats, sample_s)
         finally:

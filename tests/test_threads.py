@@ -192,3 +192,19 @@ def test_default_threads_are_tuned_and_explicit_threads_fixed():
     if min(numba.config.NUMBA_NUM_THREADS, T.available_cores()) >= 2:
         tuned = sim(32, None)
         assert tuned.thread_tuner is not None and {tuned.threads, tuned.thread_tuner.other} == {1, 2}
+
+
+def test_thread_tuner_reacts_at_once_to_load_arriving_late_in_a_long_run():
+    from solver.threads import ThreadTuner
+
+    quiet = lambda s, k: 0.01 / (1.7 if k == 2 else 1.0)  # noqa: E731
+    arrives = 30000  # long after the probe interval has backed off to its maximum
+    loaded = lambda s, k: quiet(s, k) if s < arrives else (0.01 if k == 1 else 0.03)  # noqa: E731
+    t = ThreadTuner(2, 1)
+    switched_at = None
+    for s in range(arrives + 2000):
+        t.record(loaded(s, t.current))
+        if s >= arrives and t.current == 1 and switched_at is None:
+            switched_at = s
+    # one slow epoch (about 0.25 s of steps) triggers the probe: a few epochs, not 128
+    assert switched_at is not None and switched_at - arrives < 100, (switched_at, t.summary())
