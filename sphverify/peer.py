@@ -84,7 +84,9 @@ PYSPH_U = 1.0
 COMMON = "--integrator rk4 --cfl 2 --hdx 2 --shifting delta-plus --n-outputs 4"
 DEFAULT_OURS = (
     f"--scheme 5 --resolution 40 {COMMON}",
-    f"--scheme 5 --resolution 50 {COMMON} --diffusion antuono",  # without diffusion: 0.056 (rows collapse)
+    # the 0.020 level; resolutions 2 mod 4 (46, 50) put particle rows on the vortex's separatrices,
+    # where they collapse (L1 0.064 at 46, 0.056 at 50 against 0.0167 at 52)
+    f"--scheme 5 --resolution 52 {COMMON}",
     f"--scheme 5 --resolution 40 {COMMON} --diffusion antuono",
     f"--scheme 4 --resolution 44 {COMMON}",
 )
