@@ -178,6 +178,9 @@ def _default_outputs_within_steps(case, config):
 
 
 def cmd_run(argv):
+    from sphverify.startup import skip_dask_in_this_process
+
+    skip_dask_in_this_process()  # before anything imports xarray (0.5-0.6 s of start-up)
     from sphverify.cases import load_case
     from sphverify.config import check_cost, validate_case_parameters
     from sphverify.io import check_output, write_dataset
