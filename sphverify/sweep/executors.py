@@ -107,7 +107,7 @@ def _keep_finished(futures, reported, on_result):
 
 def _run_in_processes(tasks, jobs, on_result):
     import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from sphverify.progress import note_kept
 
@@ -117,17 +117,11 @@ def _run_in_processes(tasks, jobs, on_result):
     futures, reported = {}, set()
     try:
         futures = {pool.submit(execute_run, task): task for task in tasks}
-        pending = set(futures)
-        while pending:
-            # a bounded wait: Ctrl-C may be delivered to another thread of this process (the
-            # pool's manager), which does not wake a main thread blocked on a lock; waking every
-            # half second lets the interrupt act at once instead of at the next finished run
-            done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-            for fut in done:
-                on_result(futures[fut], _result_or_error(fut, futures[fut]))
-                reported.add(fut)
-                note_kept(f"{len(reported)} of {len(tasks)} runs finished and written (a rerun of the sweep "
-                          "skips them)", key="sweep")
+        for fut in as_completed(futures):
+            on_result(futures[fut], _result_or_error(fut, futures[fut]))
+            reported.add(fut)
+            note_kept(f"{len(reported)} of {len(tasks)} runs finished and written (a rerun of the sweep "
+                      "skips them)", key="sweep")
     except BaseException:  # Ctrl-C, SIGTERM (raised as KeyboardInterrupt by the CLI), an error
         processes = list(getattr(pool, "_processes", {}).values())
         _keep_finished(futures, reported, on_result)
