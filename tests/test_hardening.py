@@ -260,8 +260,12 @@ def _children(pid):
 
 def _start_sweep(tmp_path):
     out = tmp_path / "out"
+    # SIGINT at its default in the sweep: a test suite started in the background of a
+    # non-interactive shell (`make test &`) inherits it ignored, as POSIX shells do for
+    # background jobs, and the sweep would rightly keep ignoring it
     p = subprocess.Popen([*SPHV, "sweep", str(_slow_study(tmp_path)), "--jobs", "2", "--output", str(out),
-                          "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+                          "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while time.time() < deadline and len(list((out / "runs").glob("*.nc"))) < 2:
         time.sleep(0.2)
