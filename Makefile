@@ -85,10 +85,12 @@ report: $(STAMP)
 	$(SPHV) report
 
 ## bench: performance benchmarks (the goals table: neighbour share, diffusion ratio, thread ratios
-## quiet and contended, cold start; cost per pair, particle-steps/s; work-precision with Pareto
-## front; cost of switched-off physics); writes reports/bench/ and reports/workprecision/
+## quiet and contended, cold start; the equal-error comparison against PySPH, installed on first
+## use into .cache/peer/venv; cost per pair, particle-steps/s; work-precision with Pareto front;
+## cost of switched-off physics); writes reports/bench/ and reports/workprecision/
 bench: $(STAMP)
 	$(PY) -m sphverify.bench_goals --out reports/bench/goals.nc
+	$(PY) -m sphverify.peer --nx 30 40 50 60 --out reports/bench/peer.nc --overwrite
 	$(PY) -m sphverify.bench --out reports/bench/solver_bench.nc
 	$(SPHV) workprecision --overwrite --out reports/workprecision/wp.nc --figure reports/workprecision/wp.png \
 		--physics-cost reports/workprecision/physics_cost.nc
