@@ -186,11 +186,11 @@ def correction_terms(pos, vel, vol, nbr, count, lengths, par, n_fluid, corr, gra
             V_j = vol[j]
             gx = F * dx * V_j
             gy = F * dy * V_j
-            # r_j - r_i = -(dx, dy)
-            b00 -= gx * dx
-            b01 -= gx * dy
-            b10 -= gy * dx
-            b11 -= gy * dy
+            e00, e01, e10, e11, _, _ = renormalisation_pair(gx, gy, dx, dy, 0.0)
+            b00 += e00
+            b01 += e01
+            b10 += e10
+            b11 += e11
             du0 = vel[j, 0] - vel[i, 0]
             du1 = vel[j, 1] - vel[i, 1]
             r00 += du0 * gx

@@ -104,6 +104,15 @@ np.savez(sys.argv[2], x=f.x, y=f.y, u=f.u, v=f.v, t=s['t'], dt=s['dt'], count=s[
 """
 
 
+def _timed_run(cmd, env):
+    """Run ``cmd`` to completion: (result, whole-process seconds, load before, load after)."""
+    load_before = _load()
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    process_s = time.perf_counter() - t0
+    return r, process_s, load_before, _load()
+
+
 class PeerError(Exception):
     """A step of the benchmark that failed (one line, with where to look)."""
 
@@ -377,11 +386,7 @@ def run_peer(venv: Path, nx, t_end, re_, work: Path, warm=True, log=print) -> di
             raise PeerError(f"PySPH warm-up run nx {nx} failed (exit {r.returncode}): {_last_line(r.stderr)}")
     outdir = base
     cmd = peer_command(venv, nx, t_end, re_, outdir)
-    load_before = _load()
-    t0 = time.perf_counter()
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
-    process_s = time.perf_counter() - t0
-    load_after = _load()
+    r, process_s, load_before, load_after = _timed_run(cmd, env)
     if r.returncode != 0:
         raise PeerError(f"PySPH run nx {nx} failed (exit {r.returncode}): {_last_line(r.stderr)}; output in {outdir}")
     logfile = next(iter(sorted(outdir.glob("*.log"))), None)
@@ -433,11 +438,7 @@ def run_ours(args, t_end, re_, work: Path, index: int, warm=True, log=print) -> 
             raise PeerError(f"our warm-up run {shlex.join(args)} failed: {_last_line(r.stderr)}")
     out = work / f"ours_{index}.nc"
     cmd = ours_command(args, t_end, re_, out)
-    load_before = _load()
-    t0 = time.perf_counter()
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
-    process_s = time.perf_counter() - t0
-    load_after = _load()
+    r, process_s, load_before, load_after = _timed_run(cmd, env)
     if r.returncode != 0:
         raise PeerError(f"our run {shlex.join(args)} failed (exit {r.returncode}): {_last_line(r.stderr)}")
     ds = read_dataset(out)
