@@ -227,30 +227,45 @@ def run_goals(resolution=80, thread_resolution=100, progress=print) -> xr.Datase
     return ds
 
 
+def goal_verdict(value: float, op: str, bound: float) -> str:
+    """PASS / FAIL of a measured ratio against its goal (``op``: "<=", ">=" or "=="); the
+    benchmark is one run on a shared machine, so a verdict near the bound is a single sample."""
+    if value != value:  # NaN: not measured
+        return "INCONCLUSIVE"
+    ok = {"<=": value <= bound, ">=": value >= bound, "==": abs(value - bound) < 1e-9}[op]
+    return "PASS" if ok else "FAIL"
+
+
 def table(ds) -> str:
+    def goal(value, op, bound, shown):
+        return f"{op} {shown}", goal_verdict(float(value), op, bound)
+
     rows = [
-        ("neighbour upkeep, shifted run", f"{100 * float(ds.neighbour_share):.1f} %", "<= 10 %"),
-        ("rebuilds per step", f"{float(ds.rebuilds_per_step):.2f}", ""),
-        ("shifting pass", f"{100 * float(ds.shifting_share):.1f} %", ""),
-        ("Antuono diffusion / none", f"{float(ds.diffusion_ratio):.2f}x", "<= 1.3x"),
-        ("Antuono, lagged gradient / none", f"{float(ds.lagged_diffusion_ratio):.2f}x", "<= 1.3x"),
-        ("symplectic + shifting RHS/step", f"{float(ds.symplectic_rhs_per_step):.2f}", "2"),
-        ("cold start (empty caches)", f"{float(ds.cold_start_s):.1f} s (warm {float(ds.warm_start_s):.1f} s)", ""),
+        ("neighbour upkeep, shifted run", f"{100 * float(ds.neighbour_share):.1f} %",
+         *goal(ds.neighbour_share, "<=", 0.10, "10 %")),
+        ("rebuilds per step", f"{float(ds.rebuilds_per_step):.2f}", "", ""),
+        ("shifting pass", f"{100 * float(ds.shifting_share):.1f} %", "", ""),
+        ("Antuono diffusion / none", f"{float(ds.diffusion_ratio):.2f}x", *goal(ds.diffusion_ratio, "<=", 1.3, "1.3x")),
+        ("Antuono, lagged gradient / none", f"{float(ds.lagged_diffusion_ratio):.2f}x",
+         *goal(ds.lagged_diffusion_ratio, "<=", 1.3, "1.3x")),
+        ("symplectic + shifting RHS/step", f"{float(ds.symplectic_rhs_per_step):.2f}",
+         *goal(ds.symplectic_rhs_per_step, "==", 2.0, "2")),
+        ("cold start (empty caches)", f"{float(ds.cold_start_s):.1f} s (warm {float(ds.warm_start_s):.1f} s)", "", ""),
     ]
     for c in ds.cfl.values:
         s = ds.sel(cfl=c)
         rows.append((f"RK4 CFL {c:g}, res 40, t = 2", f"L1 {float(s.cfl_l1_error):.4f}, {int(s.cfl_steps)} steps, "
-                     f"{float(s.cfl_cpu_s):.2f} CPU s", ""))
+                     f"{float(s.cfl_cpu_s):.2f} CPU s", "", ""))
     if "load_phase" in ds.coords:
         for p in ds.load_phase.values:
             s = ds.sel(load_phase=p)
             rows.append((f"2 threads / 1, {p}", f"{float(s.speedup_2_threads):.2f}x",
-                         ">= 1.8x" if p == "quiet" else ""))
+                         *(goal(s.speedup_2_threads, ">=", 1.8, "1.8x") if p == "quiet" else ("", ""))))
             rows.append((f"default threads / 1, {p}", f"{float(s.speedup_default):.2f}x ({str(s.tuning.values)})",
-                         ">= 1.0x"))
+                         *goal(s.speedup_default, ">=", 1.0, "1.0x")))
     w = max(len(r[0]) for r in rows)
-    lines = [f"| {'measure':{w}} | value | goal |", f"|{'-' * (w + 2)}|---|---|"]
-    lines += [f"| {a:{w}} | {b} | {c} |" for a, b, c in rows]
+    lines = [f"| {'measure':{w}} | value | goal | verdict |", f"|{'-' * (w + 2)}|---|---|---|"]
+    lines += [f"| {a:{w}} | {b} | {c} | {d} |" for a, b, c, d in rows]
     lines.append(f"load average {ds.attrs['loadavg_before']} -> {ds.attrs['loadavg_after']}")
     return "\n".join(lines)
 
