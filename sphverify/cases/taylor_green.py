@@ -3,6 +3,12 @@
 Exact: ``u = -U e^{bt} cos(2 pi x) sin(2 pi y)``, ``v = U e^{bt} sin(2 pi x) cos(2 pi y)``,
 ``p = -(rho0 U^2 / 4) e^{2bt} (cos 4 pi x + cos 4 pi y)``, ``b = -8 pi^2 / Re``.
 No free surface: MG and Morris are both consistent here and must agree.
+
+A weakly-compressible run approximates the flow at its own Mach number, which differs from
+this exact solution by O(Ma^2) (sphverify.references.taylor_green_compressible, computed
+spectrally). The velocity error therefore splits into ``discretisation_error_l1`` (particles
+against that flow: what resolution and time step control) and ``compressibility_error_l1``
+(that flow against the exact one: the model's own error, the floor no resolution removes).
 """
 from __future__ import annotations
 
@@ -13,6 +19,7 @@ import numpy as np
 from solver import Box, Particles
 from sphverify.cases.base import scales, Case, initial_density, Setup, check_resolution_fits, fit_exponential_rate, lattice, perturb
 from sphverify.config import Option
+from sphverify.references.taylor_green_compressible import reference_velocity
 from sphverify.verdicts import Expectation
 
 
@@ -26,17 +33,24 @@ class TaylorGreen(Case):
         Option("mach", 0.1, float, "Mach number U / c0", low=0.0, high=0.3, low_open=True),
     )
     # Quinlan et al. (2006): O(h^2) at fixed large h/dx until the dx/h floor
-    expected_order = {"velocity_error_l1": 2.0}
+    # the discretisation error converges to the weakly-compressible flow, the velocity error only
+    # down to its O(Ma^2) floor (compressibility_error_l1)
+    expected_order = {"velocity_error_l1": 2.0, "discretisation_error_l1": 2.0}
     expectations = (
         Expectation("decay_rate_ratio", 0.95, 1.05, "the fitted decay rate of the maximum speed tends to the "
                     "exact b = -8 pi^2 / Re", "exact solution; band: 5 % at the finest resolution",
                     min_t_end=0.5),
     )
     metric_kinds = {"velocity_error_l1": "error", "pressure_error_l1": "error", "decay_rate_ratio": "ratio",
-                    "max_speed_ratio": "ratio"}
+                    "max_speed_ratio": "ratio", "discretisation_error_l1": "error",
+                    "compressibility_error_l1": "error"}
     units = scales(length="L", time="L/U", density="rho0", rate="U/L")
     metric_attrs = {
         "velocity_error_l1": ("relative L1 velocity error sum |u - u_exact| / sum |u_exact|", "1"),
+        "discretisation_error_l1": ("relative L1 distance from the weakly-compressible flow at the run's Mach "
+                                    "number, sum |u - u_wc| / sum |u_exact| (spectral reference)", "1"),
+        "compressibility_error_l1": ("relative L1 error of the weakly-compressible flow itself, "
+                                     "sum |u_wc - u_exact| / sum |u_exact|: the O(Ma^2) floor", "1"),
         "max_speed_exact": ("exact maximum speed U e^{bt}", "speed"),
         "pressure_error_l1": ("L1 error of the mean-free pressure, relative to max |p_exact|", "1"),
         "decay_rate": ("fitted decay rate of the maximum speed", "rate"),
@@ -60,8 +74,10 @@ class TaylorGreen(Case):
                            energy_scale="kinetic", metric="velocity_error_l1", metric_bound=0.2,
                            note="E_scale = E_k(0); metric max_t velocity_error_l1 < 0.2")
     # the report: convergence panels (|ratio - 1| metrics are the report's derived errors) and run table
-    report_metrics = ("velocity_error_l1", "pressure_error_l1", "decay_rate_error")
-    report_scalars = ("final_velocity_error_l1", "final_pressure_error_l1", "decay_rate_ratio")
+    report_metrics = ("velocity_error_l1", "discretisation_error_l1", "compressibility_error_l1",
+                      "pressure_error_l1", "decay_rate_error")
+    report_scalars = ("final_velocity_error_l1", "final_discretisation_error_l1", "final_compressibility_error_l1",
+                      "final_pressure_error_l1", "decay_rate_ratio")
 
     def report_figure(self, study, runs):
         return taylor_green_figure(study, runs)
@@ -83,7 +99,11 @@ class TaylorGreen(Case):
         of particles at ``pos`` (N x 2) with velocities ``vel`` (the one formula: ``metrics``
         and the peer benchmark, ``sphverify.peer``, both call it)."""
         ue = self.exact_velocity(pos, t, re)
-        return float(np.hypot(*(vel - ue).T).sum() / np.hypot(*ue.T).sum())
+        return relative_l1(vel, ue, ue)
+
+    def compressible_velocity(self, pos, t, re, mach, eos="linear"):
+        """Velocity of the weakly-compressible flow at Mach ``mach`` (the spectral reference)."""
+        return reference_velocity(re, mach, eos, pos, t)
 
     def exact_pressure(self, pos, t, re):
         x, y = pos[:, 0], pos[:, 1]
@@ -110,12 +130,16 @@ class TaylorGreen(Case):
         re = config.re
         pos, vel = sim.state.pos, sim.state.vel
         err = self.velocity_error_l1(pos, vel, t, re)
+        ue = self.exact_velocity(pos, t, re)
+        uwc = self.compressible_velocity(pos, t, re, config.mach, config.eos)
         _, _, p = sim.fields(sim.state)
         pe = self.exact_pressure(pos, t, re)
         p_num = p - p.mean()
         perr = np.abs(p_num - (pe - pe.mean())).mean() / np.abs(pe).max()
         return {
             "velocity_error_l1": float(err),
+            "discretisation_error_l1": relative_l1(vel, uwc, ue),
+            "compressibility_error_l1": relative_l1(uwc, ue, ue),
             "max_speed_exact": self.U * math.exp(self.decay_rate(re) * t),
             "pressure_error_l1": float(perr),
         }
@@ -124,6 +148,12 @@ class TaylorGreen(Case):
         rate = fit_exponential_rate(times, series["max_speed"])
         b = self.decay_rate(config.re)
         return {"decay_rate": rate, "decay_rate_exact": b, "decay_rate_ratio": rate / b}
+
+
+def relative_l1(vel, target, exact) -> float:
+    """``sum_i |vel_i - target_i| / sum_i |exact_i|`` (vectors N x 2): the case's one L1 formula;
+    normalised by the exact flow so that the three errors add up by the triangle inequality."""
+    return float(np.hypot(*(np.asarray(vel) - np.asarray(target)).T).sum() / np.hypot(*np.asarray(exact).T).sum())
 
 
 # --------------------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ import xarray as xr
 
 from .common import COLORS, _plain, _style, axis_label, fmt, new_figure
 from .layout import ReportWriter, Table
+from .budget import error_budget_table
 from .data import StudyData, against_axis, convergence_metrics, representative_run, with_derived
 from .figures import _data_ticks, case_figures, convergence_figure, energy_figure, snapshot_figure, snapshot_sources, tidy_log_axes, work_precision_figure
 
@@ -131,6 +132,9 @@ def study_section(w: ReportWriter, study: StudyData):
         rt = richardson_block(cx, study.axes, metrics[0], against)
         if rt is not None:
             w.table(rt)
+    budget = error_budget_table(study)
+    if budget is not None:
+        w.table(budget)
     rep = representative_run(study)
     ds = study.series(rep) if rep is not None else None
     if ds is not None:
