@@ -138,3 +138,19 @@ def test_tait_reference_matches_linear_to_order_mach_squared():
     tait = CASE.compressible_velocity(pos, 0.3, RE, 0.2, "tait")
     d = np.abs(lin - tait).max()
     assert 0 < d < 0.2**4
+
+
+def test_case_metrics_score_the_reference_flow_as_exact_discretisation():
+    # Push the weakly-compressible flow itself through the case's metrics: a particle set
+    # carrying u_wc has zero discretisation error, and its velocity error is exactly the
+    # compressibility error (the same formula and normalisation).
+    from sphverify.config import RunConfig
+    from sphverify.runner import build_simulation
+
+    config = RunConfig.build(CASE, resolution=16, t_end=0.1, n_outputs=1, threads=1, mach=0.2)
+    sim = build_simulation(CASE, config)
+    t = 0.15
+    sim.state.vel[:] = CASE.compressible_velocity(sim.state.pos, t, config.re, config.mach, config.eos)
+    m = CASE.metrics(sim, t, config)
+    assert m["discretisation_error_l1"] == 0.0
+    assert m["compressibility_error_l1"] == m["velocity_error_l1"] > 1e-4
