@@ -74,8 +74,9 @@ class TaylorGreen(Case):
                            energy_scale="kinetic", metric="velocity_error_l1", metric_bound=0.2,
                            note="E_scale = E_k(0); metric max_t velocity_error_l1 < 0.2")
     # the report: convergence panels (|ratio - 1| metrics are the report's derived errors) and run table
-    report_metrics = ("velocity_error_l1", "discretisation_error_l1", "compressibility_error_l1",
-                      "pressure_error_l1", "decay_rate_error")
+    # compressibility_error_l1 is the model's own error (no order to fit): the run table and the
+    # error-budget table show it
+    report_metrics = ("velocity_error_l1", "discretisation_error_l1", "pressure_error_l1", "decay_rate_error")
     report_scalars = ("final_velocity_error_l1", "final_discretisation_error_l1", "final_compressibility_error_l1",
                       "final_pressure_error_l1", "decay_rate_ratio")
 
