@@ -154,3 +154,24 @@ def test_case_metrics_score_the_reference_flow_as_exact_discretisation():
     m = CASE.metrics(sim, t, config)
     assert m["discretisation_error_l1"] == 0.0
     assert m["compressibility_error_l1"] == m["velocity_error_l1"] > 1e-4
+
+
+def test_disk_snapshots_resume_bitwise(tmp_path, monkeypatch):
+    # Another process (a fresh Solution) resumes from the snapshots on disk instead of marching
+    # from t = 0, with bitwise the same result; a corrupt file is ignored.
+    monkeypatch.setenv("SPHVERIFY_CACHE_DIR", str(tmp_path))
+    flow = wc.WeaklyCompressibleTaylorGreen(RE, 0.2)
+    pos = _points(200)
+    first = wc.Solution(flow)
+    assert first._latest[0] == 0
+    want_late, want_early = first.velocity(pos, 0.3), first.velocity(pos, 0.05)
+    files = list((tmp_path / "references").glob("*.npz"))
+    assert len(files) == 1
+    again = wc.Solution(flow)
+    assert again._latest[0] >= wc.DISK_EVERY  # resumed, not from t = 0
+    assert np.array_equal(again.velocity(pos, 0.3), want_late)
+    assert np.array_equal(again.velocity(pos, 0.05), want_early)
+    files[0].write_bytes(b"not a numpy file")
+    broken = wc.Solution(flow)
+    assert broken._latest[0] == 0
+    assert np.array_equal(broken.velocity(pos, 0.3), want_late)

@@ -34,9 +34,12 @@ reference does not model).
 """
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
@@ -56,6 +59,10 @@ MAX_MODES = 192
 CFL = 0.25
 #: Snapshots kept for requests earlier than the latest one (every this many steps).
 SNAPSHOT_EVERY = 32
+#: Snapshots also written to the disk cache (every this many steps: a multiple of the above), so
+#: that other processes (a sweep's workers, the command line, the test suite) resume from them
+#: instead of marching from t = 0 again; results are bitwise the same (tested).
+DISK_EVERY = 128
 
 
 @dataclass(frozen=True)
@@ -81,6 +88,21 @@ class WeaklyCompressibleTaylorGreen:
 
 class Unresolved(ValueError):
     """The reference's outermost retained modes are above ``TAIL_TOLERANCE``."""
+
+
+def _cache_file(flow: WeaklyCompressibleTaylorGreen) -> Path | None:
+    """The disk-cache file of ``flow``'s snapshots, named by a hash of the flow, the marching
+    constants and this module's source (None when no cache folder can be made)."""
+    try:
+        from solver.specialise import cache_dir
+
+        folder = cache_dir() / "references"
+        folder.mkdir(parents=True, exist_ok=True)
+        source = Path(__file__).read_bytes()
+    except OSError:
+        return None
+    key = hashlib.sha1(repr((flow, CFL, SNAPSHOT_EVERY, DISK_EVERY)).encode() + source).hexdigest()[:16]
+    return folder / f"taylor_green_wc_{key}.npz"
 
 
 def _sound_speed_squared(rho, c0, eos):
@@ -127,6 +149,41 @@ class Solution:
         self._snapshots = {0: state}
         self._latest = (0, state)
         self.tail = 0.0
+        self._disk = _cache_file(flow)
+        self._disk_latest = 0
+        self._load_disk()
+
+    def _load_disk(self):
+        """Snapshots of an earlier process (a missing, partial or corrupt file is ignored)."""
+        if self._disk is None or not self._disk.is_file():
+            return
+        try:
+            with np.load(self._disk) as z:
+                steps, states = z["steps"], z["states"]
+            if states.shape[1:] != self._snapshots[0].shape or len(steps) != len(states):
+                return
+        except (OSError, ValueError, KeyError):
+            return
+        for k, st in zip(steps.tolist(), states):
+            self._snapshots[int(k)] = st
+        k = int(steps.max()) if len(steps) else 0
+        if k > self._latest[0]:
+            self._latest = (k, self._snapshots[k])
+            self._disk_latest = k
+
+    def _save_disk(self):
+        """Write the snapshots at multiples of ``DISK_EVERY`` (atomically; a failure to write,
+        e.g. a full disk, only costs the next process the march)."""
+        keep = sorted(k for k in self._snapshots if k % DISK_EVERY == 0 and k > 0)
+        if self._disk is None or not keep or keep[-1] <= self._disk_latest:
+            return
+        tmp = self._disk.with_name(f"{self._disk.stem}.{os.getpid()}.tmp.npz")
+        try:
+            np.savez(tmp, steps=np.array(keep), states=np.array([self._snapshots[k] for k in keep]))
+            os.replace(tmp, self._disk)
+            self._disk_latest = keep[-1]
+        except OSError:
+            tmp.unlink(missing_ok=True)
 
     def _forward(self, f):
         return np.fft.rfft2(f) * self.keep
@@ -173,6 +230,7 @@ class Solution:
                 self._snapshots[i + 1] = s
         if steps >= self._latest[0]:
             self._latest = (steps, s)
+            self._save_disk()
         rest = t - steps * self.dt
         if rest > 1e-14 * self.dt:
             s = self._rk4(s, rest)
