@@ -66,3 +66,46 @@ def test_hydrostatic_pressure_floor_is_compressibility_at_resolution_20():
                  n_outputs=4, resolution=20)
     e = {m: float(_run("hydrostatic", mach=m, **fixed)["pressure_error_l2_interior"][-1]) for m in (0.1, 0.05)}
     assert e[0.1] / e[0.05] >= 3.0, e
+
+
+def _order_study_fixed():
+    """The [fixed] options of studies/taylor_green_order.toml (one source for the path)."""
+    import tomllib
+
+    with open(STUDIES / "taylor_green_order.toml", "rb") as f:
+        return tomllib.load(f)["fixed"]
+
+
+@pytest.fixture(scope="module")
+def corrected_scheme_path():
+    res = [25, 35, 50, 100]
+    runs = {r: _run("taylor-green", resolution=r, **_order_study_fixed()) for r in res}
+    return res, runs
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "measured 2026-12-16 (t = 1, Ma 0.1): discretisation error 0.00404 / 0.00072 / 0.00042 / 0.00034 at res "
+    "25 / 35 / 50 / 100, order 1.60 < 1.8: after the lattice reconnection at t ~ 0.2 the error stays at "
+    "3-6e-4 at res 100 (acoustic dispersion of the corrected gradient, -0.24 (kh)^2; docs/corrected_scheme.md §6)"))
+def test_corrected_scheme_discretisation_error_is_second_order(corrected_scheme_path):
+    """Negi & Ramachandran 2022: second order of the corrected WCSPH at fixed h/dx; the claim is
+    on the error against the weakly-compressible flow (the velocity error has the O(Ma^2) floor)."""
+    res, runs = corrected_scheme_path
+    err = [float(runs[r]["discretisation_error_l1"][-1]) for r in res]
+    fit = observed_order(1.0 / np.array(res, float), np.array(err), range_values=np.array(res, float),
+                         fit_range=(25, 100))
+    assert fit_verdict(fit, expected_order=2.0)[0] == PASS, err
+
+
+def test_corrected_scheme_velocity_error_sits_on_the_compressibility_floor(corrected_scheme_path):
+    """At res 100 the velocity error is the weakly-compressible flow's own: |E - C| <= D is the
+    triangle inequality, so what this asserts is that D is small against C there (measured
+    D / C = 0.34 at t = 1) and that C is the theory's O(Ma^2) number (1.00e-3 at Ma 0.1, t = 1,
+    the reference's, the same at every resolution up to the particle quadrature: measured spread
+    0.02 %, bound 0.2 %)."""
+    res, runs = corrected_scheme_path
+    c = [float(runs[r]["compressibility_error_l1"][-1]) for r in res]
+    assert max(c) / min(c) - 1 < 2e-3, c
+    assert c[-1] == pytest.approx(1.0e-3, rel=0.01)
+    final = runs[100]
+    assert float(final["discretisation_error_l1"][-1]) < 0.5 * c[-1]
