@@ -414,17 +414,25 @@ def convergence_settings(combined: xr.Dataset) -> dict:
     return json.loads(combined.attrs.get("convergence") or "{}")
 
 
+def fit_options(settings: dict) -> dict:
+    """The ``convergence_table`` keywords of a study's ``[convergence]`` table (its claim on
+    its own metric): the asymptotic range (else ``fit_range``), tolerances, expected and
+    minimum order. The one place that reads them, for ``sphverify convergence``, the verdicts
+    and the report."""
+    s = settings
+    return dict(fit_range=s.get("asymptotic_range") or s.get("fit_range"),
+                order_tolerance=s.get("order_tolerance", DEFAULT_ORDER_TOLERANCE),
+                floor_fraction=s.get("floor_fraction", DEFAULT_FLOOR_FRACTION),
+                expected_order=s.get("expected_order"), min_order=s.get("min_order"),
+                expected_order_source=s.get("expected_order_source", ""))
+
+
 def convergence_from_study(combined: xr.Dataset) -> pd.DataFrame | None:
     """``convergence_table`` with the settings of the study's ``[convergence]`` table."""
     s = convergence_settings(combined)
     if not s:
         return None
-    return convergence_table(combined, s["metric"], against=s.get("against", "resolution"),
-                             fit_range=s.get("asymptotic_range") or s.get("fit_range"),
-                             order_tolerance=s.get("order_tolerance", DEFAULT_ORDER_TOLERANCE),
-                             floor_fraction=s.get("floor_fraction", DEFAULT_FLOOR_FRACTION),
-                             expected_order=s.get("expected_order"), min_order=s.get("min_order"),
-                             expected_order_source=s.get("expected_order_source", ""))
+    return convergence_table(combined, s["metric"], against=s.get("against", "resolution"), **fit_options(s))
 
 
 def metric_kind(combined: xr.Dataset, metric: str) -> str:

@@ -295,3 +295,23 @@ def test_verdict_table_comes_first_with_computed_rows(built):
     assert by_claim["order threshold #3"] == {"pass", "fail"}
     # the regression thresholds are summed up in one row
     assert table.count("CI regression thresholds") == 1
+
+
+def test_report_fits_the_study_metric_with_the_study_claim():
+    # The report's fit of the study's own metric uses the same settings as `sphverify
+    # convergence` and the verdict page (asymptotic range, minimum order): it once read only
+    # `fit_range`, so a study declaring asymptotic_range got a detected range in the report.
+    from pathlib import Path
+
+    from sphverify.convergence import fit_options
+    from sphverify.report.data import StudyData, fit_settings
+
+    settings = {"metric": "discretisation_error_l1", "expected_order": 2.0, "asymptotic_range": [25, 200],
+                "min_order": 1.5}
+    study = StudyData(name="s", path=Path("."), combined=None, case="taylor-green", axes=["resolution"], fixed={},
+                      settings=settings, description="")
+    got = fit_settings(study, "discretisation_error_l1")
+    assert got == {**fit_options(settings), "expected_order": 2.0}
+    assert got["fit_range"] == [25, 200] and got["min_order"] == 1.5
+    other = fit_settings(study, "velocity_error_l1")
+    assert "fit_range" not in other and other["expected_order"] == 2.0  # the case's declared order

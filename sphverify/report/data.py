@@ -180,8 +180,15 @@ def expected_order(study: StudyData, metric: str):
 
 
 def fit_settings(study: StudyData, metric: str) -> dict:
-    s = study.settings if metric == study.settings.get("metric") else {}
-    out = {k: s[k] for k in ("fit_range", "order_tolerance", "floor_fraction") if k in s}
+    """``convergence_table`` keywords for ``metric``: the study's own claim (its asymptotic range,
+    tolerances and orders, ``sphverify.convergence.fit_options``) on its metric; the case's
+    expected order, over the detected range, on the others."""
+    from sphverify.convergence import fit_options
+
+    if metric == study.settings.get("metric"):
+        out = fit_options(study.settings)
+    else:
+        out = {}
     out["expected_order"] = expected_order(study, metric)
     return out
 
