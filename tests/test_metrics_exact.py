@@ -29,9 +29,11 @@ def _exact_tg_sim(config, t):
     return SimpleNamespace(state=state, fields=lambda y: (y.q, sim.mass / y.q, sim.eos.pressure(y.q)))
 
 
-@pytest.mark.parametrize("re", [100.0, 1000.0])
-def test_taylor_green_metrics_score_exact(re):
-    config = RunConfig.build(TG, resolution=16, hdx=1.5, re=re, t_end=1.0, threads=1)
+@pytest.mark.parametrize("re, reference", [(100.0, "weakly-compressible"), (1000.0, "none")])
+def test_taylor_green_metrics_score_exact(re, reference):
+    # at Re 1000 the weakly-compressible reference needs 108 modes to t = 1 (25 s): not what this
+    # test is about (tests/test_compressible_reference.py is), so that run leaves it out
+    config = RunConfig.build(TG, resolution=16, hdx=1.5, re=re, t_end=1.0, threads=1, reference=reference)
     times = np.linspace(0.0, 1.0, 11)
     series = {"velocity_error_l1": [], "pressure_error_l1": [], "max_speed": []}
     for t in times:
@@ -49,6 +51,7 @@ def test_taylor_green_metrics_score_exact(re):
     # same factor at every time, so the fitted rate is exact
     assert s["decay_rate_ratio"] == pytest.approx(1.0, abs=1e-9)
     assert s["decay_rate_exact"] == pytest.approx(-8 * math.pi**2 / re, rel=1e-15)
+    assert ("discretisation_error_l1" in m) == (reference != "none")
 
 
 def test_taylor_green_metric_detects_an_error():

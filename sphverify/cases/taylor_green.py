@@ -31,6 +31,10 @@ class TaylorGreen(Case):
     parameters = (
         Option("re", 100.0, float, "Reynolds number U L / nu", low=1.0, high=1e6),
         Option("mach", 0.1, float, "Mach number U / c0", low=0.0, high=0.3, low_open=True),
+        Option("reference", "weakly-compressible", str, "also measure against the weakly-compressible flow at "
+               "this Mach number (discretisation_error_l1, compressibility_error_l1; computed spectrally, about "
+               "4 s per unit time at Re 100, Ma 0.1, more at high Re or low Ma), or none",
+               choices=("weakly-compressible", "none")),
     )
     # Quinlan et al. (2006): O(h^2) at fixed large h/dx until the dx/h floor
     # the discretisation error converges to the weakly-compressible flow, the velocity error only
@@ -131,19 +135,21 @@ class TaylorGreen(Case):
         re = config.re
         pos, vel = sim.state.pos, sim.state.vel
         err = self.velocity_error_l1(pos, vel, t, re)
-        ue = self.exact_velocity(pos, t, re)
-        uwc = self.compressible_velocity(pos, t, re, config.mach, config.eos)
         _, _, p = sim.fields(sim.state)
         pe = self.exact_pressure(pos, t, re)
         p_num = p - p.mean()
         perr = np.abs(p_num - (pe - pe.mean())).mean() / np.abs(pe).max()
-        return {
+        out = {
             "velocity_error_l1": float(err),
-            "discretisation_error_l1": relative_l1(vel, uwc, ue),
-            "compressibility_error_l1": relative_l1(uwc, ue, ue),
             "max_speed_exact": self.U * math.exp(self.decay_rate(re) * t),
             "pressure_error_l1": float(perr),
         }
+        if config.reference == "weakly-compressible":
+            ue = self.exact_velocity(pos, t, re)
+            uwc = self.compressible_velocity(pos, t, re, config.mach, config.eos)
+            out["discretisation_error_l1"] = relative_l1(vel, uwc, ue)
+            out["compressibility_error_l1"] = relative_l1(uwc, ue, ue)
+        return out
 
     def summary(self, times, series, config):
         rate = fit_exponential_rate(times, series["max_speed"])

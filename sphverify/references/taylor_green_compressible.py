@@ -227,6 +227,7 @@ class Solution:
         for i in range(n0, steps):
             s = self._rk4(s, self.dt)
             if (i + 1) % SNAPSHOT_EVERY == 0:
+                self._check_resolved(s, (i + 1) * self.dt)  # fail early, not after the whole march
                 self._snapshots[i + 1] = s
         if steps >= self._latest[0]:
             self._latest = (steps, s)
@@ -237,14 +238,17 @@ class Solution:
         if not np.all(np.isfinite(s)):
             raise FloatingPointError(f"weakly-compressible Taylor-Green reference (Re {self.flow.re:g}, "
                                      f"Ma {self.flow.mach:g}) went unstable before t = {t:g}")
+        self._check_resolved(s, t)
+        return s
+
+    def _check_resolved(self, s, t):
         uh = np.abs(s[1:]).max(axis=0)
         tail = float(uh[self.outer].max() / uh.max())
         self.tail = max(self.tail, tail)
         if tail > TAIL_TOLERANCE:
             raise Unresolved(f"weakly-compressible Taylor-Green reference not resolved at t = {t:g} with "
                              f"{self.n} modes (outer-band coefficient {tail:.1e} of the largest, tolerance "
-                             f"{TAIL_TOLERANCE:g}): use more modes")
-        return s
+                             f"{TAIL_TOLERANCE:g}): use more modes, or run the case with --reference none")
 
     def _evaluate(self, fh, pos):
         """Trigonometric interpolant of the truncated coefficients ``fh`` at points ``pos``."""
