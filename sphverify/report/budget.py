@@ -45,8 +45,9 @@ def error_budget_rows(runs) -> list[dict]:
         half = [p for p in ok if p is not r and math.isclose(float(p.config.get("cfl", math.nan)), cfl / 2, rel_tol=1e-9)
                 and _same_but_cfl(r, p)]
         total, disc, model = _final(r, TOTAL), _final(r, DISCRETISATION), _final(r, MODEL)
+        others = ", ".join(f"{k}={v}" for k, v in sorted(r.point.items()) if k not in ("resolution", "mach", "cfl"))
         row = dict(resolution=r.config.get("resolution", math.nan), mach=r.config.get("mach", math.nan), cfl=cfl,
-                   total=total, model=model, discretisation=disc, time=math.nan, space=math.nan)
+                   other=others, total=total, model=model, discretisation=disc, time=math.nan, space=math.nan)
         if half:
             row["space"] = _final(half[0], DISCRETISATION)
             row["time"] = disc - row["space"]
@@ -56,7 +57,7 @@ def error_budget_rows(runs) -> list[dict]:
         row["floor"] = max(parts, key=parts.get)
         row["floor_share"] = parts[row["floor"]] / sum(parts.values()) if sum(parts.values()) > 0 else math.nan
         rows.append(row)
-    rows.sort(key=lambda d: (d["mach"], -d["cfl"], d["resolution"]))
+    rows.sort(key=lambda d: (d["other"], d["mach"], -d["cfl"], d["resolution"]))
     return rows
 
 
@@ -66,11 +67,14 @@ def error_budget_table(study) -> Table | None:
     if not rows:
         return None
     t_end = next((r.config.get("t_end") for r in study.runs if r.config.get("t_end") is not None), None)
-    cells = [[d["resolution"], d["mach"], d["cfl"], d["total"], d["model"], d["discretisation"],
-              d["time"] if math.isfinite(d["time"]) else "-", d["space"] if math.isfinite(d["space"]) else "-",
-              f"{d['floor']} ({100 * d['floor_share']:.0f} %)"] for d in rows]
-    return Table(["resolution", "Ma", "CFL", "total E", "compressibility C", "discretisation D",
-                  "time step T", "space S", "floor (share of the parts)"], cells,
+    with_other = any(d["other"] for d in rows)
+    cells = [([d["other"] or "-"] if with_other else [])
+             + [d["resolution"], d["mach"], d["cfl"], d["total"], d["model"], d["discretisation"],
+                d["time"] if math.isfinite(d["time"]) else "-", d["space"] if math.isfinite(d["space"]) else "-",
+                f"{d['floor']} ({100 * d['floor_share']:.0f} %)"] for d in rows]
+    columns = ["resolution", "Ma", "CFL", "total E", "compressibility C", "discretisation D", "time step T",
+               "space S", "floor (share of the parts)"]
+    return Table((["other swept values"] if with_other else []) + columns, cells,
                  title="Error budget" + (f" at t = {t_end:g}" if t_end is not None else ""),
                  note="E: velocity error against the exact (incompressible) solution; C: the weakly-compressible "
                       "flow at the run's Mach number against it (spectral reference, the O(Ma^2) part no "
