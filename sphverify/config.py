@@ -271,6 +271,9 @@ RESERVED_CLI_NAMES = ("case", "out", "quiet", "help", "h", "checkpoint", "resume
 MAX_PARTICLES = 4_000_000
 MAX_STEPS = 1_000_000
 MAX_HOURS = 24.0  # estimated wall time on one thread
+# steps of a reference solution a case marches beside the run (Case.reference_cost): the
+# Taylor-Green weakly-compressible reference at 48 modes, about 7 minutes (2.2 ms per step)
+MAX_REFERENCE_STEPS = 200_000
 MAX_MEMORY_FRACTION = 0.5  # of the memory available when the run starts
 ALLOW_LARGE_ENV = "SPHVERIFY_ALLOW_LARGE"
 # Memory and time per particle, measured on this 2-core machine (scheme 5 + MG, RK4, 1 thread,
@@ -402,4 +405,8 @@ def check_cost(case, config: "RunConfig", allow_large: bool = False, where: str 
                           f"(check --t-end, --cfl and the case's parameters, e.g. --mach); {override}")
     if cost.hours > MAX_HOURS:
         raise ConfigError(f"{prefix}cost: {cost.describe()}; above the limit of {MAX_HOURS:g} h; {override}")
+    reference = case.reference_cost(config) if hasattr(case, "reference_cost") else None
+    if reference is not None and reference[0] > MAX_REFERENCE_STEPS:
+        raise ConfigError(f"{prefix}--mach: {reference[1]} would take {reference[0]:.3g} steps to t_end "
+                          f"{config.t_end:g}; above the limit of {MAX_REFERENCE_STEPS:,}; {override}")
     return cost

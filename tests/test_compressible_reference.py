@@ -175,3 +175,18 @@ def test_disk_snapshots_resume_bitwise(tmp_path, monkeypatch):
     broken = wc.Solution(flow)
     assert broken._latest[0] == 0
     assert np.array_equal(broken.velocity(pos, 0.3), want_late)
+
+
+def test_a_reference_too_long_to_compute_is_refused_before_any_work():
+    # Ma 1e-4 to t = 1 is 1.9e6 reference steps (its step is proportional to Ma), past the
+    # documented limit: check_cost refuses it before any work, naming the option, the way out
+    # and the override; --reference none or --allow-large accepts it
+    from sphverify.config import MAX_REFERENCE_STEPS, ConfigError, RunConfig, check_cost
+
+    config = RunConfig.build(CASE, resolution=12, mach=1e-4, t_end=0.5)
+    with pytest.raises(ConfigError, match=r"--mach: .*reference.*--reference none.*--allow-large"):
+        check_cost(CASE, config)
+    check_cost(CASE, config, allow_large=True)
+    check_cost(CASE, RunConfig.build(CASE, resolution=12, mach=1e-4, t_end=0.5, reference="none"))
+    # the study's Ma 0.05 path to t = 1 is far inside the limit
+    assert 1.0 / wc.base_step(RE, 0.05) < MAX_REFERENCE_STEPS / 10

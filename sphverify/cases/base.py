@@ -90,6 +90,11 @@ class Case:
     def validate(self, config):
         """Case-specific checks of a configuration (raise ``ConfigError`` naming the option)."""
 
+    def reference_cost(self, config):
+        """``(steps, what)`` of a reference solution the metrics march beside the run (checked
+        against the cost limits by ``sphverify.config.check_cost``), or None."""
+        return None
+
     def setup(self, config) -> Setup:
         raise NotImplementedError
 

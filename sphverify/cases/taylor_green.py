@@ -19,6 +19,7 @@ import numpy as np
 from solver import Box, Particles
 from sphverify.cases.base import scales, Case, initial_density, Setup, check_resolution_fits, fit_exponential_rate, lattice, perturb
 from sphverify.config import Option
+from sphverify.references.taylor_green_compressible import base_step as reference_base_step
 from sphverify.references.taylor_green_compressible import reference_velocity
 from sphverify.verdicts import Expectation
 
@@ -90,6 +91,13 @@ class TaylorGreen(Case):
     def validate(self, config):
         check_resolution_fits(config, self.L, "periodic box")
 
+    def reference_cost(self, config):
+        if config.reference != "weakly-compressible":
+            return None
+        return (config.t_end / reference_base_step(config.re, config.mach),
+                "the weakly-compressible reference (its step is proportional to --mach; --reference none leaves "
+                "it out)")
+
     def decay_rate(self, re):
         return -8.0 * math.pi**2 / re
 
@@ -134,7 +142,8 @@ class TaylorGreen(Case):
     def metrics(self, sim, t, config):
         re = config.re
         pos, vel = sim.state.pos, sim.state.vel
-        err = self.velocity_error_l1(pos, vel, t, re)
+        ue = self.exact_velocity(pos, t, re)
+        err = relative_l1(vel, ue, ue)  # = velocity_error_l1, without evaluating ue twice
         _, _, p = sim.fields(sim.state)
         pe = self.exact_pressure(pos, t, re)
         p_num = p - p.mean()
@@ -145,7 +154,6 @@ class TaylorGreen(Case):
             "pressure_error_l1": float(perr),
         }
         if config.reference == "weakly-compressible":
-            ue = self.exact_velocity(pos, t, re)
             uwc = self.compressible_velocity(pos, t, re, config.mach, config.eos)
             out["discretisation_error_l1"] = relative_l1(vel, uwc, ue)
             out["compressibility_error_l1"] = relative_l1(uwc, ue, ue)

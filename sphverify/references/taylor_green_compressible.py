@@ -86,6 +86,13 @@ class WeaklyCompressibleTaylorGreen:
             raise ValueError(f"modes: must be an even integer in [8, 512], got {self.modes!r}")
 
 
+def base_step(re: float, mach: float, modes: int = MODES) -> float:
+    """The reference's RK4 step: the acoustic limit ``CFL dx / (c0 + 1.5 U)`` or the viscous
+    one ``1 / (nu k_max^2)`` at the 2/3 cut, whichever is smaller."""
+    kmax = 2.0 * np.pi * math.sqrt(2.0) * (math.ceil(modes / 3.0) - 1)
+    return min(CFL * (1.0 / modes) / (1.0 / mach + 1.5), re / (kmax * kmax))
+
+
 class Unresolved(ValueError):
     """The reference's outermost retained modes are above ``TAIL_TOLERANCE``."""
 
@@ -144,8 +151,7 @@ class Solution:
         p = -0.25 * (np.cos(2 * k * X) + np.cos(2 * k * Y))
         rho = _initial_density(p, self.c0, flow.eos)
         state = np.array([self._forward(f) for f in (rho, u, v)])
-        kmax = float(np.sqrt(self.K2[self.keep].max()))
-        self.dt = min(CFL * (1.0 / n) / (self.c0 + 1.5), 1.0 / (self.nu * kmax * kmax))
+        self.dt = base_step(flow.re, flow.mach, n)
         self._snapshots = {0: state}
         self._latest = (0, state)
         self.tail = 0.0
