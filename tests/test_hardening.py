@@ -243,8 +243,10 @@ def test_run_checkpoint_and_resume_reproduce_the_run(tmp_path, capsys):
 def _slow_study(tmp_path):
     study = tmp_path / "slow.toml"
     # two runs that end at once and one that runs for minutes (killed by the test): 425,000
-    # RK4 steps of 256 particles (t_end 200 ended in ~20 s once the neighbour upkeep got cheaper)
+    # RK4 steps of 256 particles (t_end 200 ended in ~20 s once the neighbour upkeep got cheaper);
+    # without the weakly-compressible reference, whose 4e6 steps to t = 2000 the cost check refuses
     study.write_text('case = "taylor-green"\nname = "slow"\n[fixed]\nresolution = 16\nn_outputs = 2\n'
+                     'reference = "none"\n'
                      '[sweep]\nt_end = [0.02, 0.03, 2000.0]\n')
     return study
 
