@@ -1,5 +1,5 @@
 """Every invalid input of the README's table gets a clear error naming the parameter, before any
-work starts, and leaves nothing half-written. The table in README.md is generated from
+work starts, and leaves nothing half-written. The table in docs/bad_input.md is generated from
 BAD_INPUTS (``python tests/test_bad_input.py``) and checked against it here."""
 import subprocess
 import sys
@@ -274,10 +274,10 @@ def test_truncated_dataset_is_refused(tmp_path):
         read_dataset(bad)
 
 
-def test_readme_lists_every_row():
-    text = (REPO / "README.md").read_text()
+def test_docs_list_every_row():
+    text = (REPO / "docs" / "bad_input.md").read_text()
     missing = [what for _w, what, _c, _f in BAD_INPUTS if f"| {what} |" not in text]
-    assert not missing, f"README bad-input table lacks: {missing}"
+    assert not missing, f"docs/bad_input.md bad-input table lacks: {missing}"
 
 
 def markdown_table():
