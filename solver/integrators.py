@@ -163,7 +163,7 @@ class SymplecticVerlet:
         return OdeState(pos, vel, q, y.e_visc + 0.5 * dt * (d0.visc_power + d1.visc_power), e_diff)
 
 
-INTEGRATORS = {"rk4": RungeKutta4, "symplectic": SymplecticVerlet}
+INTEGRATORS = {c.name: c for c in (RungeKutta4, SymplecticVerlet)}  # by name (solver.registry lists them)
 
 
 def integrator_from_name(name: str):

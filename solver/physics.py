@@ -3,10 +3,12 @@
 Components are small frozen dataclasses, passed to ``solver.Simulation`` by keyword with
 ``None`` meaning "off". Each one names the ``@njit`` pair functions it contributes; the
 right-hand-side builder (``solver.specialise``) binds those into a compiled loop, so a component
-that is off contributes no code at all.
+that is off contributes no code at all. ``solver.registry`` lists them by name, with their
+traits.
 
-Pair functions share one signature so that the loop can call whichever is bound:
-``(p_i, p_j, rho_i, rho_j, V_i, V_j, m_i, m_j) -> coefficient``.
+A pair function's parameters are its declared signature: the generated loop calls it with the
+loop variables of those names (``solver.registry.SLOTS`` lists what each slot offers), e.g. the
+momentum coefficients take ``(p_i, p_j, rho_i, rho_j, V_i, V_j, m_i, m_j)``.
 """
 from __future__ import annotations
 
@@ -119,9 +121,12 @@ SCHEMES: dict[str, Scheme] = {
 # (stability, work-precision, the conservation tests) iterate over, and the corrected scheme
 # is not pairwise antisymmetric (docs/corrected_scheme.md).
 CORRECTED_SCHEMES: dict[str, Scheme] = {
-    "corrected": Scheme("corrected", "continuity", difference_momentum, volume_continuity,
-                        "first-order consistent: rho L_i-corrected div u, (p_j - p_i) L_i grad W",
-                        supports_diffusion=True, corrected=True),
+    s.name: s
+    for s in (
+        Scheme("corrected", "continuity", difference_momentum, volume_continuity,
+               "first-order consistent: rho L_i-corrected div u, (p_j - p_i) L_i grad W",
+               supports_diffusion=True, corrected=True),
+    )
 }
 ALL_SCHEMES: dict[str, Scheme] = {**SCHEMES, **CORRECTED_SCHEMES}
 
@@ -375,9 +380,8 @@ class CentralForce:
         return self.omega**2 * max_radius
 
 
-VISCOSITIES = {"mg": MonaghanGingoldViscosity, "morris": MorrisViscosity,
-               "artificial": ArtificialViscosity, "corrected": CorrectedLaplacianViscosity}
-DIFFUSIONS = {"molteni-colagrossi": MolteniColagrossiDiffusion, "antuono": AntuonoDiffusion}
+# The component names, their classes, pair functions and traits are listed once, in
+# ``solver.registry`` (this module only defines the components).
 
 
 # --------------------------------------------------------------------------------------------

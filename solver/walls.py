@@ -18,6 +18,7 @@ Ghost values (``r_g`` the mirror of ``r_i``, ``n`` the wall normal into the flui
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -54,10 +55,11 @@ class MirrorWalls:
 
     walls: tuple
     kind: str = "free-slip"
+    kinds: ClassVar[tuple] = ("free-slip", "no-slip")  # the boundary conditions (solver.registry lists them)
 
     def __post_init__(self):
-        if self.kind not in ("free-slip", "no-slip"):
-            raise ValueError(f"walls: kind must be 'free-slip' or 'no-slip', got {self.kind!r}")
+        if self.kind not in self.kinds:
+            raise ValueError(f"walls: kind must be {' or '.join(map(repr, self.kinds))}, got {self.kind!r}")
         if not self.walls:
             raise ValueError("walls: give at least one Wall (or pass walls=None for no walls)")
         if not all(isinstance(w, Wall) for w in self.walls):
@@ -82,7 +84,7 @@ class MirrorWalls:
 
     def _mirror_vel(self, w, vel):
         g = vel.copy()
-        if self.kind == "free-slip":
+        if self.kind == self.kinds[0]:  # free slip: only the normal component is mirrored
             g[:, w.axis] = -g[:, w.axis]
         else:
             g = -g

@@ -1,0 +1,96 @@
+"""``solver.registry``: one list of component names, their classes, slots and traits."""
+import ast
+from pathlib import Path
+
+import pytest
+
+from solver import registry
+from solver.integrators import INTEGRATORS
+from solver.kernels import KERNELS
+from solver.physics import ALL_SCHEMES, Scheme
+
+SOLVER = Path(registry.__file__).parent
+
+
+def test_each_kind_lists_its_classes_names_once():
+    assert tuple(registry.kernels) == tuple(KERNELS)
+    assert tuple(registry.integrators) == tuple(INTEGRATORS)
+    assert tuple(registry.schemes) == tuple(ALL_SCHEMES)
+    for kind in registry.KINDS.values():
+        for name, e in kind.items():
+            assert e.name == name and e.kind == kind.kind
+            obj = e.component if e.component is not None else e.cls
+            # the class (or the scheme instance) carries the same name: no second spelling
+            assert getattr(obj, "name", name) == name or kind is registry.walls, (kind.kind, name)
+    assert registry.choices("viscosity")[0] == "none" and registry.choices("kernel")[0] != "none"
+
+
+def test_physical_viscosity_trait_counts_the_corrected_laplacian():
+    # the drift this registry removes: 'corrected' is a material viscosity like mg and morris
+    physical = {n for n, e in registry.viscosities.items() if e.is_physical_viscosity}
+    assert {"mg", "morris", "corrected"} <= physical
+    assert "artificial" not in physical
+    assert registry.is_physical_viscosity("corrected") and not registry.is_physical_viscosity("none")
+
+
+def test_unknown_name_is_refused_naming_kind_and_choices():
+    with pytest.raises(ValueError, match=r"viscosity: unknown viscosity 'mgg'; accepted: none, mg, morris"):
+        registry.entry("viscosity", "mgg")
+
+
+def test_entry_of_finds_components():
+    from solver.walls import MirrorWalls, Wall
+
+    assert registry.entry_of(registry.viscosities["morris"].build(mu=0.1)).name == "morris"
+    assert registry.entry_of(ALL_SCHEMES["4bis"]).name == "4bis"
+    assert registry.entry_of(MirrorWalls((Wall(1, 0.0),), kind="no-slip")).name == "no-slip"
+    assert isinstance(registry.schemes["5"].build(), Scheme)
+
+
+def test_slot_calls_come_from_the_declared_signatures():
+    e = registry.viscosities["mg"]
+    assert e.signature("viscous_pair") == ("dux", "duy", "dx", "dy", "r2", "gx", "gy", "eta2", "dim_factor")
+    assert registry.slot_call("viscous_pair", e.slots["viscous_pair"]) == \
+        "viscous_pair(dux, duy, dx, dy, r2, gx, gy, eta2, dim_factor)"
+    for kind in registry.KINDS.values():
+        for e in kind.values():
+            for binding in e.slots:
+                assert set(e.signature(binding)) <= set(registry.SLOTS[binding].offers)
+
+
+def test_a_pair_function_asking_for_what_the_loop_lacks_is_refused():
+    def bad_pair(dux, duy, temperature_j):
+        return dux, duy
+
+    with pytest.raises(ValueError, match="viscous_pair: bad_pair asks for temperature_j"):
+        registry.slot_call("viscous_pair", bad_pair)
+
+
+def _string_constants(path):
+    tree = ast.parse(path.read_text())
+    allowed = set()
+    for node in ast.walk(tree):  # a class's own ``name = "..."`` is where the name is defined
+        if isinstance(node, (ast.Assign, ast.AnnAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            if any(isinstance(t, ast.Name) and t.id in ("name", "kind", "kinds") for t in targets):
+                if node.value is not None:
+                    allowed.update(id(c) for c in ast.walk(node.value) if isinstance(c, ast.Constant))
+        if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "Scheme" and node.args:
+            allowed.add(id(node.args[0]))  # a scheme's definition names it
+    return [(c.value, c.lineno) for c in ast.walk(tree)
+            if isinstance(c, ast.Constant) and isinstance(c.value, str) and id(c) not in allowed]
+
+
+# Modules not yet reading the registry (their wiring follows): see the closing note of this change.
+NOT_YET_WIRED = {"simulation.py"}
+
+
+def test_no_solver_module_spells_a_component_name():
+    names = {n for kind in (registry.kernels, registry.viscosities, registry.diffusions, registry.shiftings,
+                            registry.walls, registry.integrators) for n in kind}
+    found = []
+    for path in sorted(SOLVER.glob("*.py")):
+        if path.name in NOT_YET_WIRED or path.name == "registry.py":
+            continue
+        found += [(path.name, line, s) for s, line in _string_constants(path) if s in names]
+    assert not found, found
