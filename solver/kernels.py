@@ -40,6 +40,15 @@ def wendland_c2_dshape_over_q(q):
 
 
 @njit(cache=True, inline="always")
+def wendland_c2_dshape_over_q_within_support(q):
+    """``wendland_c2_dshape_over_q`` without its ``q >= 2`` test, for loops that only pass
+    ``q < 2`` (the benchmark's minimal loop: separates the kernel's own guard from the cost of
+    compiled-out physics)."""
+    t = 1.0 - 0.5 * q
+    return -5.0 * t * t * t
+
+
+@njit(cache=True, inline="always")
 def wendland_c4_shape(q):
     """Wendland C4: ``f = (1 - q/2)^6 (35/12 q^2 + 3q + 1)`` on ``0 <= q < 2``."""
     if q >= 2.0:

@@ -3,7 +3,9 @@
 Like ``solver.rhs_template`` this file is valid Python but is used through
 ``solver.specialise``: the binding block names the kernel, so each kernel gets one small
 generated module that Numba caches on disk (a closure over the kernel would miss the cache on
-every process start). One module per kernel holds all the loops below.
+every process start). One module per kernel holds all the loops below; ``viscous_operator``
+also takes a viscous pair term (one module per kernel and viscosity). Every loop runs over
+the neighbours with the one neighbour loop of ``solver.pairloop``.
 
 One source of pair physics: every pair term here is the ``@njit`` function of
 ``solver.physics`` that the right-hand side (``solver.rhs_template``) calls, and the runtime
@@ -16,18 +18,21 @@ r_ij``, ``V_j = m_j / rho_j``. Array layouts put the particle index first (``f[i
 ``out[i, field, axis]``) so that the accumulators of particle i are contiguous. Rows
 ``i < n`` are computed; neighbours may be any particle of the neighbour list.
 """
+# ruff: noqa: F841 -- the slot call ``viscous_pair(...)`` uses the loop variables its bound
+# function declares (assigned here, passed by the generated call)
 import math
 
 from numba import njit, prange
 
-from solver.neighbours import minimum_image
+from solver.neighbours import minimum_image  # noqa: F401 (the expanded neighbour loops call it)
+from solver.pairloop import loop_parameters, pairs_with_gradient, pairs_within_support  # noqa: F401 (expanded)
 
 # --- bindings (replaced by solver.specialise) ---
 from solver.kernels import wendland_c2_shape as kernel_shape
 from solver.kernels import wendland_c2_dshape_over_q as kernel_dshape_over_q
+from solver.physics import monaghan_gingold_pair as viscous_pair
 # --- end bindings ---
 
-from solver.params import P_ETA2, P_H_INV, P_NORM_GRAD, P_NORM_W, P_SUPPORT2, P_VISC_DIM_FACTOR
 from solver.physics import (
     antuono_correction_pair,
     corrected_difference,
@@ -56,16 +61,9 @@ def kernel_moments(pos, vol, mass, nbr, count, lengths, par, n, rho, i2, b):
     ``B_i`` is the matrix whose inverse is Antuono's ``L_i`` (docs/schemes.md, delta-SPH) and
     ``I4_i = Id - B_i^T`` (since ``(r_ji (x) grad_i W_ij)[a, c] = B_i[c, a]``).
     """
-    h_inv = par[P_H_INV]
-    support2 = par[P_SUPPORT2]
-    norm_w = par[P_NORM_W]
-    norm_grad = par[P_NORM_GRAD]
+    h_inv, support2, norm_w, norm_grad, eta2, mu, dim_factor, diff_coef, rho0, c0, p_background = loop_parameters(par)
     w0 = norm_w * kernel_shape(0.0)
-    Lx = lengths[0]
-    Ly = lengths[1]
     for i in prange(n):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
         s = mass[i] * w0
         gx_sum = 0.0
         gy_sum = 0.0
@@ -73,13 +71,7 @@ def kernel_moments(pos, vol, mass, nbr, count, lengths, par, n, rho, i2, b):
         b01 = 0.0
         b10 = 0.0
         b11 = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = minimum_image(xi - pos[j, 0], Lx)
-            dy = minimum_image(yi - pos[j, 1], Ly)
-            r2 = dx * dx + dy * dy
-            if r2 >= support2:
-                continue
+        for j, dx, dy, r2 in pairs_within_support(i, pos, nbr, count, lengths, support2):
             q = math.sqrt(r2) * h_inv
             s += mass[j] * norm_w * kernel_shape(q)
             F = norm_grad * kernel_dshape_over_q(q) * vol[j]
@@ -120,17 +112,9 @@ def scalar_operators(pos, vol, mass, rho, b, f, nbr, count, lengths, par, n,
     - Laplacian: the Morris pair (``morris_pair``) applied to a scalar,
       ``2 sum_j [r_ij . grad_i W_ij / (r^2 + eta^2)] (f_i - f_j) V_j``.
     """
-    h_inv = par[P_H_INV]
-    support2 = par[P_SUPPORT2]
-    norm_grad = par[P_NORM_GRAD]
-    eta2 = par[P_ETA2]
-    dim_factor = par[P_VISC_DIM_FACTOR]
+    h_inv, support2, norm_w, norm_grad, eta2, mu, dim_factor, diff_coef, rho0, c0, p_background = loop_parameters(par)
     nf = f.shape[1]
-    Lx = lengths[0]
-    Ly = lengths[1]
     for i in prange(n):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
         rho_i = rho[i]
         V_i = vol[i]
         m_i = mass[i]
@@ -144,16 +128,8 @@ def scalar_operators(pos, vol, mass, rho, b, f, nbr, count, lengths, par, n,
             grad_plain[i, s, 0] = 0.0
             grad_plain[i, s, 1] = 0.0
             lap[i, s] = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = minimum_image(xi - pos[j, 0], Lx)
-            dy = minimum_image(yi - pos[j, 1], Ly)
-            r2 = dx * dx + dy * dy
-            if r2 >= support2:
-                continue
-            F = norm_grad * kernel_dshape_over_q(math.sqrt(r2) * h_inv)
-            gx = F * dx
-            gy = F * dy
+        for j, dx, dy, r2, gx, gy in pairs_with_gradient(i, pos, nbr, count, lengths, support2, h_inv, norm_grad,
+                                                         kernel_dshape_over_q):
             V_j = vol[j]
             m_j = mass[j]
             rho_j = rho[j]
@@ -201,17 +177,9 @@ def vector_operators(pos, vol, mass, rho, u, nbr, count, lengths, par, n,
     The viscous accelerations are ``mu V_i / m_i`` (= ``mu / rho_i``) times these sums, as in
     the right-hand side.
     """
-    h_inv = par[P_H_INV]
-    support2 = par[P_SUPPORT2]
-    norm_grad = par[P_NORM_GRAD]
-    eta2 = par[P_ETA2]
-    dim_factor = par[P_VISC_DIM_FACTOR]
+    h_inv, support2, norm_w, norm_grad, eta2, mu, dim_factor, diff_coef, rho0, c0, p_background = loop_parameters(par)
     nv = u.shape[1]
-    Lx = lengths[0]
-    Ly = lengths[1]
     for i in prange(n):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
         rho_i = rho[i]
         V_i = vol[i]
         m_i = mass[i]
@@ -223,16 +191,8 @@ def vector_operators(pos, vol, mass, rho, u, nbr, count, lengths, par, n,
             mg[i, v, 1] = 0.0
             morris[i, v, 0] = 0.0
             morris[i, v, 1] = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = minimum_image(xi - pos[j, 0], Lx)
-            dy = minimum_image(yi - pos[j, 1], Ly)
-            r2 = dx * dx + dy * dy
-            if r2 >= support2:
-                continue
-            F = norm_grad * kernel_dshape_over_q(math.sqrt(r2) * h_inv)
-            gx = F * dx
-            gy = F * dy
+        for j, dx, dy, r2, gx, gy in pairs_with_gradient(i, pos, nbr, count, lengths, support2, h_inv, norm_grad,
+                                                         kernel_dshape_over_q):
             V_j = vol[j]
             m_j = mass[j]
             rho_j = rho[j]
@@ -262,28 +222,13 @@ def density_diffusion(pos, vol, rho, grad_rho, nbr, count, lengths, par, n, mc, 
     ``mc_i = sum_j psi^MC_ij . grad_i W_ij V_j`` (``molteni_colagrossi_pair``) and
     ``antuono_i = mc_i + sum_j [-(<grad rho>^L_i + <grad rho>^L_j) . grad_i W_ij] V_j``
     (``antuono_correction_pair``), ``grad_rho`` the renormalised density gradient."""
-    h_inv = par[P_H_INV]
-    support2 = par[P_SUPPORT2]
-    norm_grad = par[P_NORM_GRAD]
-    eta2 = par[P_ETA2]
-    Lx = lengths[0]
-    Ly = lengths[1]
+    h_inv, support2, norm_w, norm_grad, eta2, mu, dim_factor, diff_coef, rho0, c0, p_background = loop_parameters(par)
     for i in prange(n):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
         rho_i = rho[i]
         s_mc = 0.0
         s_an = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = minimum_image(xi - pos[j, 0], Lx)
-            dy = minimum_image(yi - pos[j, 1], Ly)
-            r2 = dx * dx + dy * dy
-            if r2 >= support2:
-                continue
-            F = norm_grad * kernel_dshape_over_q(math.sqrt(r2) * h_inv)
-            gx = F * dx
-            gy = F * dy
+        for j, dx, dy, r2, gx, gy in pairs_with_gradient(i, pos, nbr, count, lengths, support2, h_inv, norm_grad,
+                                                         kernel_dshape_over_q):
             V_j = vol[j]
             s = molteni_colagrossi_pair(rho_i, rho[j], dx, dy, r2, gx, gy, eta2)
             s_mc += s * V_j
@@ -305,16 +250,8 @@ def corrected_operators(pos, vol, mass, rho, f, u, nbr, count, lengths, par, n, 
     - ``lap_i = (2 / tr N_i) sum_j morris_pair(corrected_difference(u_ij, G_i)) V_j``
       (``laplacian_moment_pair`` for ``tr N_i``).
     """
-    h_inv = par[P_H_INV]
-    support2 = par[P_SUPPORT2]
-    norm_grad = par[P_NORM_GRAD]
-    eta2 = par[P_ETA2]
-    dim_factor = par[P_VISC_DIM_FACTOR]
-    Lx = lengths[0]
-    Ly = lengths[1]
+    h_inv, support2, norm_w, norm_grad, eta2, mu, dim_factor, diff_coef, rho0, c0, p_background = loop_parameters(par)
     for i in prange(n):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
         b00 = 0.0
         b01 = 0.0
         b10 = 0.0
@@ -324,16 +261,8 @@ def corrected_operators(pos, vol, mass, rho, f, u, nbr, count, lengths, par, n, 
         r10 = 0.0
         r11 = 0.0
         tr = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = minimum_image(xi - pos[j, 0], Lx)
-            dy = minimum_image(yi - pos[j, 1], Ly)
-            r2 = dx * dx + dy * dy
-            if r2 >= support2:
-                continue
-            F = norm_grad * kernel_dshape_over_q(math.sqrt(r2) * h_inv)
-            gx = F * dx
-            gy = F * dy
+        for j, dx, dy, r2, gx, gy in pairs_with_gradient(i, pos, nbr, count, lengths, support2, h_inv, norm_grad,
+                                                         kernel_dshape_over_q):
             V_j = vol[j]
             b00 -= gx * V_j * dx
             b01 -= gx * V_j * dy
@@ -367,16 +296,8 @@ def corrected_operators(pos, vol, mass, rho, f, u, nbr, count, lengths, par, n, 
         sd = 0.0
         lx = 0.0
         ly = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = minimum_image(xi - pos[j, 0], Lx)
-            dy = minimum_image(yi - pos[j, 1], Ly)
-            r2 = dx * dx + dy * dy
-            if r2 >= support2:
-                continue
-            F = norm_grad * kernel_dshape_over_q(math.sqrt(r2) * h_inv)
-            gx = F * dx
-            gy = F * dy
+        for j, dx, dy, r2, gx, gy in pairs_with_gradient(i, pos, nbr, count, lengths, support2, h_inv, norm_grad,
+                                                         kernel_dshape_over_q):
             cx = l00 * gx + l01 * gy
             cy = l10 * gx + l11 * gy
             V_j = vol[j]
@@ -397,3 +318,32 @@ def corrected_operators(pos, vol, mass, rho, f, u, nbr, count, lengths, par, n, 
         norm = 2.0 / tr if tr > 0.0 else 1.0
         lap[i, 0] = norm * lx
         lap[i, 1] = norm * ly
+
+
+@njit(cache=True, parallel=True)
+def viscous_operator(pos, vol, mass, rho, u, nbr, count, lengths, par, n, out):
+    """The bound viscous pair term (any ``solver.registry`` viscosity, slot ``viscous_pair``)
+    summed as the right-hand side sums it, on the vector fields ``u[:, v, :]``:
+    ``out_i = sum_j visc_ij V_j``, so that the viscous acceleration is ``mu V_i / m_i`` times
+    ``out_i`` (``rhs_template.pair_forces``). The slot call passes what the bound function
+    declares (docs/schemes.md, section 6)."""
+    h_inv, support2, norm_w, norm_grad, eta2, mu, dim_factor, diff_coef, rho0, c0, p_background = loop_parameters(par)
+    nv = u.shape[1]
+    for i in prange(n):
+        rho_i = rho[i]
+        V_i = vol[i]
+        m_i = mass[i]
+        for v in range(nv):
+            out[i, v, 0] = 0.0
+            out[i, v, 1] = 0.0
+        for j, dx, dy, r2, gx, gy in pairs_with_gradient(i, pos, nbr, count, lengths, support2, h_inv, norm_grad,
+                                                         kernel_dshape_over_q):
+            V_j = vol[j]
+            rho_j = rho[j]
+            m_j = mass[j]
+            for v in range(nv):
+                dux = u[i, v, 0] - u[j, v, 0]
+                duy = u[i, v, 1] - u[j, v, 1]
+                vx, vy = viscous_pair(...)
+                out[i, v, 0] += vx * V_j
+                out[i, v, 1] += vy * V_j

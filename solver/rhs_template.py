@@ -11,11 +11,14 @@ no division by ``r^2 + eta^2``) and by the benchmark ``make bench`` (cost ratio 
 Arrays cover fluid then ghost particles; rows ``i < n_fluid`` are computed. ``par`` carries
 the runtime scalars (indices ``P_*`` below) so one build serves every h, c0 and mu.
 """
+# ruff: noqa: F821, F841 -- a slot call ``name(...)`` uses the loop variables its bound function
+# declares (assigned here, passed by the generated call), and the shared loop body names the
+# arrays of every entry point under compile-time constants that are false where they are absent
 import math
 
 from numba import njit, prange
 
-from solver.neighbours import minimum_image
+from solver.neighbours import minimum_image  # noqa: F401 (the expanded neighbour loops call it)
 
 # --- bindings (replaced by solver.specialise) ---
 from solver.kernels import wendland_c2_shape as kernel_shape
@@ -32,6 +35,8 @@ DIFFUSION_LAGGED = False
 HAS_KERNEL_CORRECTION = False
 HAS_LAPLACIAN_CORRECTION = False
 # --- end bindings ---
+# (a binding left out of a request keeps the default above; the slot calls ``name(...)`` pass
+# the bound function's declared parameters, solver.registry.SLOTS)
 
 # LLVM flags of the pair loops: "arcp" lets a division by a loop-invariant (1/rho_i) or by a
 # shared denominator (r^2 + eta^2 of MG and of the diffusion term) become one reciprocal and
@@ -49,39 +54,47 @@ from solver.physics import (antuono_correction_pair, molteni_colagrossi_pair, re
                             renormalised_solve)
 # the corrected scheme's extra pair physics (docs/corrected_scheme.md)
 from solver.physics import correction_matrix, corrected_difference, laplacian_moment_pair
+# the neighbour loop and the shared loop body, expanded by solver.specialise (solver.pairloop)
+from solver.pairloop import body_of, loop_parameters, pairs_with_gradient, pairs_within_support  # noqa: F401
 
 
 @njit(cache=True, parallel=True, fastmath=PAIR_LOOP_FASTMATH)
 def pair_forces(pos, vel, rho, vol, mass, p, grad_rho, nbr, count, lengths, par, n_fluid,
                 acc, dq, visc_power, diff_power, grad_rho_next):
-    """Momentum, density/volume evolution, viscous and diffusive terms of particle i.
+    """Momentum, density/volume evolution, viscous and diffusive terms of particle i: the pair
+    loop of every scheme (``pair_forces_corrected`` is this loop with the corrected scheme's
+    arrays).
 
-    ``acc_i = sum_j c_ij grad_i W_ij + (mu/rho_i) sum_j visc_ij V_j``,
+    ``acc_i = sum_j c_ij grad_i W_ij + (mu V_i/m_i) sum_j visc_ij V_j``,
     ``dq_i = sum_j e_ij u_ij . grad_i W_ij + delta h c0 sum_j psi_ij . grad_i W_ij V_j``,
-    with ``c_ij``, ``e_ij`` from the scheme (docs/schemes.md), ``visc_ij`` the MG or Morris pair
-    term, ``psi_ij`` Molteni-Colagrossi or Antuono. Per particle it also stores the viscous
+    with ``c_ij``, ``e_ij`` from the scheme (docs/schemes.md), ``visc_ij`` the bound viscous
+    pair term, ``psi_ij`` Molteni-Colagrossi or Antuono. Per particle it also stores the viscous
     power ``-m_i u_i . visc_i`` and the diffusive power ``-m_i p_i/rho_i^2 D_i``. With the
     lagged Antuono gradient it also accumulates this state's renormalised density gradient
     into ``grad_rho_next`` (the next evaluation's ``grad_rho``; as ``renormalised_gradient``).
+    The corrected scheme (docs/corrected_scheme.md) takes the momentum and evolution terms on
+    the corrected kernel gradient ``L_i grad_i W_ij`` (``HAS_KERNEL_CORRECTION``, ``L_i`` in
+    ``corr``) and the viscous pair on the corrected difference ``u_ij - G_i r_ij`` scaled by
+    ``lap_norm_i`` (``HAS_LAPLACIAN_CORRECTION``, ``G_i`` in ``grad_u``).
     """
-    h_inv = par[P_H_INV]
-    support2 = par[P_SUPPORT2]
-    norm_grad = par[P_NORM_GRAD]
-    eta2 = par[P_ETA2]
-    mu = par[P_MU]
-    dim_factor = par[P_VISC_DIM_FACTOR]
-    diff_coef = par[P_DIFF_COEF]
-    Lx = lengths[0]
-    Ly = lengths[1]
+    h_inv, support2, norm_w, norm_grad, eta2, mu, dim_factor, diff_coef, rho0, c0, p_background = loop_parameters(par)
     for i in prange(n_fluid):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
         ui = vel[i, 0]
         vi = vel[i, 1]
         rho_i = rho[i]
         V_i = vol[i]
         m_i = mass[i]
         p_i = p[i]
+        if HAS_KERNEL_CORRECTION:
+            l00 = corr[i, 0, 0]
+            l01 = corr[i, 0, 1]
+            l10 = corr[i, 1, 0]
+            l11 = corr[i, 1, 1]
+        if HAS_LAPLACIAN_CORRECTION:
+            g00 = grad_u[i, 0, 0]
+            g01 = grad_u[i, 0, 1]
+            g10 = grad_u[i, 1, 0]
+            g11 = grad_u[i, 1, 1]
         ax = 0.0
         ay = 0.0
         fx = 0.0
@@ -94,40 +107,43 @@ def pair_forces(pos, vel, rho, vol, mass, p, grad_rho, nbr, count, lengths, par,
         b11 = 0.0
         g0 = 0.0
         g1 = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = minimum_image(xi - pos[j, 0], Lx)
-            dy = minimum_image(yi - pos[j, 1], Ly)
-            r2 = dx * dx + dy * dy
-            if r2 >= support2:
-                continue
-            F = norm_grad * kernel_dshape_over_q(math.sqrt(r2) * h_inv)
-            gx = F * dx
-            gy = F * dy
+        for j, dx, dy, r2, gx, gy in pairs_with_gradient(i, pos, nbr, count, lengths, support2, h_inv, norm_grad,
+                                                         kernel_dshape_over_q):
+            if HAS_KERNEL_CORRECTION:
+                cx = l00 * gx + l01 * gy
+                cy = l10 * gx + l11 * gy
+            else:
+                cx = gx
+                cy = gy
             V_j = vol[j]
+            rho_j = rho[j]
+            m_j = mass[j]
+            p_j = p[j]
             if DIFFUSION_LAGGED:
-                e00, e01, e10, e11, f0, f1 = renormalisation_pair(gx * V_j, gy * V_j, dx, dy, rho[j] - rho_i)
+                e00, e01, e10, e11, f0, f1 = renormalisation_pair(gx * V_j, gy * V_j, dx, dy, rho_j - rho_i)
                 b00 += e00
                 b01 += e01
                 b10 += e10
                 b11 += e11
                 g0 += f0
                 g1 += f1
-            c = momentum_coefficient(p_i, p[j], rho_i, rho[j], V_i, V_j, m_i, mass[j])
-            ax += c * gx
-            ay += c * gy
+            c = momentum_coefficient(...)
+            ax += c * cx
+            ay += c * cy
             if HAS_EVOLUTION or HAS_VISCOSITY:
                 dux = ui - vel[j, 0]
                 duy = vi - vel[j, 1]
                 if HAS_EVOLUTION:
-                    e = evolution_coefficient(p_i, p[j], rho_i, rho[j], V_i, V_j, m_i, mass[j])
-                    dq_i += e * (dux * gx + duy * gy)
+                    e = evolution_coefficient(...)
+                    dq_i += e * (dux * cx + duy * cy)
                 if HAS_VISCOSITY:
-                    vx, vy = viscous_pair(dux, duy, dx, dy, r2, gx, gy, eta2, dim_factor)
+                    if HAS_LAPLACIAN_CORRECTION:
+                        dux, duy = corrected_difference(dux, duy, dx, dy, g00, g01, g10, g11)
+                    vx, vy = viscous_pair(...)
                     fx += vx * V_j
                     fy += vy * V_j
             if HAS_DIFFUSION:
-                s = molteni_colagrossi_pair(rho_i, rho[j], dx, dy, r2, gx, gy, eta2)
+                s = molteni_colagrossi_pair(rho_i, rho_j, dx, dy, r2, gx, gy, eta2)
                 if DIFFUSION_RENORMALISED:
                     s += antuono_correction_pair(grad_rho[i, 0], grad_rho[i, 1], grad_rho[j, 0], grad_rho[j, 1],
                                                  gx, gy)
@@ -136,6 +152,8 @@ def pair_forces(pos, vel, rho, vol, mass, p, grad_rho, nbr, count, lengths, par,
             # mu V_i / m_i is mu / rho_i for every scheme but 4bis, whose Shepard density is
             # not m/V: this form keeps the pair force symmetric, hence momentum, there too
             visc_scale = mu * V_i / m_i
+            if HAS_LAPLACIAN_CORRECTION:
+                visc_scale *= lap_norm[i]
             fx *= visc_scale
             fy *= visc_scale
             ax += fx
@@ -154,18 +172,23 @@ def pair_forces(pos, vel, rho, vol, mass, p, grad_rho, nbr, count, lengths, par,
 
 
 @njit(cache=True, parallel=True)
+def pair_forces_corrected(pos, vel, rho, vol, mass, p, grad_rho, corr, grad_u, lap_norm, nbr, count, lengths,
+                          par, n_fluid, acc, dq, visc_power, diff_power):
+    """``pair_forces`` for the corrected scheme (docs/corrected_scheme.md), with its arrays
+    ``corr = L_i``, ``grad_u = G_i``, ``lap_norm = 2 / tr N_i`` from ``correction_terms``;
+    compiled without the pair loop's fast-math flags, as the corrected scheme always was (no
+    lagged gradient: refused with it)."""
+    body_of(pair_forces)
+
+
+@njit(cache=True, parallel=True)
 def correction_terms(pos, vel, vol, nbr, count, lengths, par, n_fluid, corr, grad_u, lap_norm):
     """The corrected scheme's per-particle pre-pass (docs/corrected_scheme.md), one pass over
     the neighbours: ``corr_i = L_i = B_i^-1`` (``correction_matrix``), the corrected velocity
     gradient ``grad_u_i[a, b] = sum_j (u_j - u_i)_a (L_i grad_i W_ij)_b V_j`` (exact for linear
     velocity fields) and ``lap_norm_i = 2 / tr N_i`` (``laplacian_moment_pair``)."""
-    h_inv = par[P_H_INV]
-    support2 = par[P_SUPPORT2]
-    norm_grad = par[P_NORM_GRAD]
-    eta2 = par[P_ETA2]
+    h_inv, support2, norm_w, norm_grad, eta2, mu, dim_factor, diff_coef, rho0, c0, p_background = loop_parameters(par)
     for i in prange(n_fluid):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
         b00 = 0.0
         b01 = 0.0
         b10 = 0.0
@@ -175,13 +198,7 @@ def correction_terms(pos, vel, vol, nbr, count, lengths, par, n_fluid, corr, gra
         r10 = 0.0
         r11 = 0.0
         tr = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = minimum_image(xi - pos[j, 0], lengths[0])
-            dy = minimum_image(yi - pos[j, 1], lengths[1])
-            r2 = dx * dx + dy * dy
-            if r2 >= support2:
-                continue
+        for j, dx, dy, r2 in pairs_within_support(i, pos, nbr, count, lengths, support2):
             F = norm_grad * kernel_dshape_over_q(math.sqrt(r2) * h_inv)
             V_j = vol[j]
             gx = F * dx * V_j
@@ -211,123 +228,16 @@ def correction_terms(pos, vel, vol, nbr, count, lengths, par, n_fluid, corr, gra
         lap_norm[i] = 2.0 / tr if tr > 0.0 else 1.0
 
 
-@njit(cache=True, parallel=True)
-def pair_forces_corrected(pos, vel, rho, vol, mass, p, grad_rho, corr, grad_u, lap_norm, nbr, count, lengths,
-                          par, n_fluid, acc, dq, visc_power, diff_power):
-    """``pair_forces`` for the corrected scheme (docs/corrected_scheme.md): the same pair
-    functions, with the momentum and evolution terms on the corrected kernel gradient
-    ``L_i grad_i W_ij`` (``HAS_KERNEL_CORRECTION``) and the viscous Morris pair on the
-    corrected difference ``u_ij - G_i r_ij`` scaled by ``lap_norm_i`` (``HAS_LAPLACIAN_CORRECTION``).
-    A separate loop so that ``pair_forces`` of the lecture's schemes is untouched; the diffusion
-    terms are those of ``pair_forces`` (plain kernel gradient)."""
-    h_inv = par[P_H_INV]
-    support2 = par[P_SUPPORT2]
-    norm_grad = par[P_NORM_GRAD]
-    eta2 = par[P_ETA2]
-    mu = par[P_MU]
-    dim_factor = par[P_VISC_DIM_FACTOR]
-    diff_coef = par[P_DIFF_COEF]
-    Lx = lengths[0]
-    Ly = lengths[1]
-    for i in prange(n_fluid):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
-        ui = vel[i, 0]
-        vi = vel[i, 1]
-        rho_i = rho[i]
-        V_i = vol[i]
-        m_i = mass[i]
-        p_i = p[i]
-        l00 = corr[i, 0, 0]
-        l01 = corr[i, 0, 1]
-        l10 = corr[i, 1, 0]
-        l11 = corr[i, 1, 1]
-        g00 = grad_u[i, 0, 0]
-        g01 = grad_u[i, 0, 1]
-        g10 = grad_u[i, 1, 0]
-        g11 = grad_u[i, 1, 1]
-        ax = 0.0
-        ay = 0.0
-        fx = 0.0
-        fy = 0.0
-        dq_i = 0.0
-        d_i = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = minimum_image(xi - pos[j, 0], Lx)
-            dy = minimum_image(yi - pos[j, 1], Ly)
-            r2 = dx * dx + dy * dy
-            if r2 >= support2:
-                continue
-            F = norm_grad * kernel_dshape_over_q(math.sqrt(r2) * h_inv)
-            gx = F * dx
-            gy = F * dy
-            if HAS_KERNEL_CORRECTION:
-                cx = l00 * gx + l01 * gy
-                cy = l10 * gx + l11 * gy
-            else:
-                cx = gx
-                cy = gy
-            V_j = vol[j]
-            c = momentum_coefficient(p_i, p[j], rho_i, rho[j], V_i, V_j, m_i, mass[j])
-            ax += c * cx
-            ay += c * cy
-            if HAS_EVOLUTION or HAS_VISCOSITY:
-                dux = ui - vel[j, 0]
-                duy = vi - vel[j, 1]
-                if HAS_EVOLUTION:
-                    e = evolution_coefficient(p_i, p[j], rho_i, rho[j], V_i, V_j, m_i, mass[j])
-                    dq_i += e * (dux * cx + duy * cy)
-                if HAS_VISCOSITY:
-                    if HAS_LAPLACIAN_CORRECTION:
-                        dux, duy = corrected_difference(dux, duy, dx, dy, g00, g01, g10, g11)
-                    vx, vy = viscous_pair(dux, duy, dx, dy, r2, gx, gy, eta2, dim_factor)
-                    fx += vx * V_j
-                    fy += vy * V_j
-            if HAS_DIFFUSION:
-                s = molteni_colagrossi_pair(rho_i, rho[j], dx, dy, r2, gx, gy, eta2)
-                if DIFFUSION_RENORMALISED:
-                    s += antuono_correction_pair(grad_rho[i, 0], grad_rho[i, 1], grad_rho[j, 0], grad_rho[j, 1],
-                                                 gx, gy)
-                d_i += s * V_j
-        if HAS_VISCOSITY:
-            visc_scale = mu * V_i / m_i
-            if HAS_LAPLACIAN_CORRECTION:
-                visc_scale *= lap_norm[i]
-            fx *= visc_scale
-            fy *= visc_scale
-            ax += fx
-            ay += fy
-            visc_power[i] = -m_i * (ui * fx + vi * fy)
-        acc[i, 0] = ax
-        acc[i, 1] = ay
-        if HAS_EVOLUTION:
-            if HAS_DIFFUSION:
-                d_i *= diff_coef
-                dq_i += d_i
-                diff_power[i] = -m_i * p_i / (rho_i * rho_i) * d_i
-            dq[i] = dq_i
-
-
 @njit(cache=True, parallel=True, fastmath=PAIR_LOOP_FASTMATH)
 def kernel_sums(pos, weight, nbr, count, lengths, par, n_fluid, out):
     """``out_i = weight_i W(0) + sum_j weight_j W_ij``: the density summation (weight = m,
     scheme 1), the inverse volume (weight = 1, scheme 3) or the Shepard denominator (weight = V)."""
-    h_inv = par[P_H_INV]
-    support2 = par[P_SUPPORT2]
-    norm_w = par[P_NORM_W]
+    h_inv, support2, norm_w, norm_grad, eta2, mu, dim_factor, diff_coef, rho0, c0, p_background = loop_parameters(par)
     w0 = norm_w * kernel_shape(0.0)
     for i in prange(n_fluid):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
         s = weight[i] * w0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = minimum_image(xi - pos[j, 0], lengths[0])
-            dy = minimum_image(yi - pos[j, 1], lengths[1])
-            r2 = dx * dx + dy * dy
-            if r2 < support2:
-                s += weight[j] * norm_w * kernel_shape(math.sqrt(r2) * h_inv)
+        for j, dx, dy, r2 in pairs_within_support(i, pos, nbr, count, lengths, support2):
+            s += weight[j] * norm_w * kernel_shape(math.sqrt(r2) * h_inv)
         out[i] = s
 
 
@@ -337,25 +247,15 @@ def renormalised_gradient(pos, field, vol, nbr, count, lengths, par, n_fluid, ou
     ``L_i = [sum_j grad_i W_ij (x) (r_j - r_i) V_j]^-1`` (Antuono et al. 2010), exact for
     linear fields on any particle set. Where the matrix is singular (isolated particles) the
     plain gradient is returned."""
-    h_inv = par[P_H_INV]
-    support2 = par[P_SUPPORT2]
-    norm_grad = par[P_NORM_GRAD]
+    h_inv, support2, norm_w, norm_grad, eta2, mu, dim_factor, diff_coef, rho0, c0, p_background = loop_parameters(par)
     for i in prange(n_fluid):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
         b00 = 0.0
         b01 = 0.0
         b10 = 0.0
         b11 = 0.0
         g0 = 0.0
         g1 = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = minimum_image(xi - pos[j, 0], lengths[0])
-            dy = minimum_image(yi - pos[j, 1], lengths[1])
-            r2 = dx * dx + dy * dy
-            if r2 >= support2:
-                continue
+        for j, dx, dy, r2 in pairs_within_support(i, pos, nbr, count, lengths, support2):
             F = norm_grad * kernel_dshape_over_q(math.sqrt(r2) * h_inv) * vol[j]
             e00, e01, e10, e11, f0, f1 = renormalisation_pair(F * dx, F * dy, dx, dy, field[j] - field[i])
             b00 += e00
@@ -382,25 +282,14 @@ def surface_and_shifting_terms(pos, vol, nbr, count, lengths, par, n_fluid, w_dx
     Lee et al. 2008 flags ``div_r < 1.5`` in 2D), ``moment_i = sum_j grad_i W_ij V_j`` (the I2
     moment; ``-moment`` points out of the fluid at a surface), and the delta+-SPH shifting sum
     ``shift_i = sum_j [1 + R (W_ij / W(dx))^n] grad_i W_ij V_j`` (Sun et al. 2017)."""
-    h_inv = par[P_H_INV]
-    support2 = par[P_SUPPORT2]
-    norm_w = par[P_NORM_W]
-    norm_grad = par[P_NORM_GRAD]
+    h_inv, support2, norm_w, norm_grad, eta2, mu, dim_factor, diff_coef, rho0, c0, p_background = loop_parameters(par)
     for i in prange(n_fluid):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
         d = 0.0
         m0 = 0.0
         m1 = 0.0
         s0 = 0.0
         s1 = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = minimum_image(xi - pos[j, 0], lengths[0])
-            dy = minimum_image(yi - pos[j, 1], lengths[1])
-            r2 = dx * dx + dy * dy
-            if r2 >= support2:
-                continue
+        for j, dx, dy, r2 in pairs_within_support(i, pos, nbr, count, lengths, support2):
             q = math.sqrt(r2) * h_inv
             F = norm_grad * kernel_dshape_over_q(q) * vol[j]
             gx = F * dx

@@ -33,12 +33,13 @@ time of one right-hand side ``sim.derivatives(sim.state)`` (threads = 1) of Tayl
 resolution 100, h/dx 1.3, scheme 5, for the configurations full (MG + Antuono), no viscosity,
 no diffusion, neither. Each configuration is built the cheapest way (the term compiled out,
 ``viscosity=None`` / ``diffusion=None``) and the naive way (the term compiled in with a zero
-coefficient: MG with mu = 0, Antuono with delta = 0); "neither" also by a hand-stripped loop
-(``minimal_scheme5_pair_forces``: only the scheme-5 pressure gradient and continuity terms,
-same arithmetic and same parallel structure as the template, checked to give the same
-numbers), and the same with the kernel function's redundant ``q < 2`` test put back
-(``minimal_scheme5_pair_forces_kernel_guard``), which tells the kernel's own guard apart
-from any cost of compiled-out physics. The wall cost: the hydrostatic column (mirror-ghost
+coefficient: MG with mu = 0, Antuono with delta = 0); "neither" also by a minimal loop
+(``minimal_loop``, generated from ``solver.minimal_template``: only the scheme-5 pressure
+gradient and continuity terms, the same neighbour loop, pair functions and parallel structure
+as the template, checked to give the same numbers; labelled "hand-stripped" in the dataset),
+and the same with the kernel function's redundant ``q < 2`` test put back
+(``minimal_loop(kernel_guard=True)``), which tells the kernel's own guard apart from any cost
+of compiled-out physics. The wall cost: the hydrostatic column (mirror-ghost
 bottom wall, gravity) against a periodic Taylor-Green box with the same number of fluid
 particles, both scheme 5 without viscosity or diffusion. Reported: ns per pair (RHS time /
 pairs inside the support, ghosts included) and the ratio to the cheapest build of the same
@@ -59,9 +60,10 @@ import time
 
 import numpy as np
 import xarray as xr
-from numba import njit, prange
 
+from solver.kernels import wendland_c2_dshape_over_q, wendland_c2_dshape_over_q_within_support
 from solver.physics import SCHEMES
+from solver.specialise import specialise
 from solver.threads import busy_cores_of_others, threads_for
 from sphverify.config import ConfigError
 
@@ -437,128 +439,41 @@ def plot_workprecision(ds: xr.Dataset, path) -> None:
 # Disabled physics costs nothing
 
 
-@njit(cache=True, parallel=True)
-def minimal_scheme5_pair_forces(pos, vel, rho, vol, p, nbr, count, lengths, h_inv, support2, norm_grad, n_fluid,
-                                acc, dq):
-    """Hand-stripped scheme-5 loop with Wendland C2: ``acc_i = -sum_j (p_i + p_j) V_j / rho_i
-    grad_i W_ij`` and ``drho_i = sum_j rho_i V_j u_ij . grad_i W_ij``, nothing else (no
-    viscous or diffusive accumulators, no power outputs, no redundant ``q >= 2`` test); the
-    same arithmetic per pair as ``rhs_template.pair_forces`` so that the results agree."""
-    Lx = lengths[0]
-    Ly = lengths[1]
-    for i in prange(n_fluid):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
-        ui = vel[i, 0]
-        vi = vel[i, 1]
-        rho_i = rho[i]
-        p_i = p[i]
-        ax = 0.0
-        ay = 0.0
-        dq_i = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = xi - pos[j, 0]
-            if Lx > 0.0:
-                if dx > 0.5 * Lx:
-                    dx -= Lx
-                elif dx < -0.5 * Lx:
-                    dx += Lx
-            dy = yi - pos[j, 1]
-            if Ly > 0.0:
-                if dy > 0.5 * Ly:
-                    dy -= Ly
-                elif dy < -0.5 * Ly:
-                    dy += Ly
-            r2 = dx * dx + dy * dy
-            if r2 >= support2:
-                continue
-            t = 1.0 - 0.5 * (math.sqrt(r2) * h_inv)
-            F = norm_grad * (-5.0 * t * t * t)
-            gx = F * dx
-            gy = F * dy
-            V_j = vol[j]
-            c = -(p_i + p[j]) * V_j / rho_i
-            ax += c * gx
-            ay += c * gy
-            e = rho_i * V_j
-            dq_i += e * ((ui - vel[j, 0]) * gx + (vi - vel[j, 1]) * gy)
-        acc[i, 0] = ax
-        acc[i, 1] = ay
-        dq[i] = dq_i
+def minimal_loop(kernel_guard: bool = False):
+    """The benchmark's control loop, generated from ``solver.minimal_template`` (the scheme-5
+    pair loop without the viscous and diffusive accumulators, the power outputs and the
+    compile-time switches; the same neighbour loop and pair functions as
+    ``rhs_template.pair_forces``), with the Wendland C2 derivative without or (``kernel_guard``)
+    with its redundant ``q >= 2`` test."""
+    d = wendland_c2_dshape_over_q if kernel_guard else wendland_c2_dshape_over_q_within_support
+    return specialise("solver.minimal_template", {"kernel_dshape_over_q": d}).minimal_pair_forces
 
 
-@njit(cache=True, parallel=True)
-def minimal_scheme5_pair_forces_kernel_guard(pos, vel, rho, vol, p, nbr, count, lengths, h_inv, support2, norm_grad,
-                                             n_fluid, acc, dq):
-    """``minimal_scheme5_pair_forces`` plus the ``q >= 2`` test that the kernel function
-    ``wendland_c2_dshape_over_q`` makes (redundant after ``r2 >= support2``): separates the
-    kernel's own guard from any cost of compiled-out physics."""
-    Lx = lengths[0]
-    Ly = lengths[1]
-    for i in prange(n_fluid):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
-        ui = vel[i, 0]
-        vi = vel[i, 1]
-        rho_i = rho[i]
-        p_i = p[i]
-        ax = 0.0
-        ay = 0.0
-        dq_i = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            dx = xi - pos[j, 0]
-            if Lx > 0.0:
-                if dx > 0.5 * Lx:
-                    dx -= Lx
-                elif dx < -0.5 * Lx:
-                    dx += Lx
-            dy = yi - pos[j, 1]
-            if Ly > 0.0:
-                if dy > 0.5 * Ly:
-                    dy -= Ly
-                elif dy < -0.5 * Ly:
-                    dy += Ly
-            r2 = dx * dx + dy * dy
-            if r2 >= support2:
-                continue
-            q = math.sqrt(r2) * h_inv
-            if q >= 2.0:
-                shape = 0.0
-            else:
-                t = 1.0 - 0.5 * q
-                shape = -5.0 * t * t * t
-            F = norm_grad * shape
-            gx = F * dx
-            gy = F * dy
-            V_j = vol[j]
-            c = -(p_i + p[j]) * V_j / rho_i
-            ax += c * gx
-            ay += c * gy
-            e = rho_i * V_j
-            dq_i += e * ((ui - vel[j, 0]) * gx + (vi - vel[j, 1]) * gy)
-        acc[i, 0] = ax
-        acc[i, 1] = ay
-        dq[i] = dq_i
+def minimal_scheme5_pair_forces(*args):
+    """``minimal_loop()`` on the arguments of ``_minimal_args``."""
+    return minimal_loop(False)(*args)
+
+
+def minimal_scheme5_pair_forces_kernel_guard(*args):
+    """``minimal_loop(kernel_guard=True)``: separates the kernel's own guard from any cost of
+    compiled-out physics."""
+    return minimal_loop(True)(*args)
 
 
 def _minimal_args(sim):
-    """Arguments of ``minimal_scheme5_pair_forces`` for the current state of ``sim`` (a
-    periodic scheme-5 Wendland-C2 simulation without walls)."""
-    from solver import rhs_template as T
-
+    """Arguments of the minimal loop for the current state of ``sim`` (a periodic scheme-5
+    Wendland-C2 simulation without walls); the outputs ``acc``, ``dq`` last."""
     y = sim.state
     rho, vol, p = sim.fields(y)
     n = sim.n
-    return (y.pos, y.vel, rho, vol, p, sim.nbr, sim.count, sim.lengths, sim.par[T.P_H_INV], sim.par[T.P_SUPPORT2],
-            sim.par[T.P_NORM_GRAD], n, np.empty((n, 2)), np.empty(n))
+    return (y.pos, y.vel, rho, vol, sim.mass, p, sim.nbr, sim.count, sim.lengths, sim.par, n, np.empty((n, 2)),
+            np.empty(n))
 
 
 def minimal_derivatives(sim, loop=None):
     """A right-hand side like ``sim.derivatives`` for scheme 5 without viscosity, diffusion,
-    body force or walls, with the hand-stripped loop: the same field work (rho = q,
-    V = m / rho, p from the EOS), then ``minimal_scheme5_pair_forces``."""
+    body force or walls, with the minimal loop: the same field work (rho = q, V = m / rho, p
+    from the EOS), then the loop."""
     from solver.integrators import Derivatives
 
     y = sim.state
@@ -569,10 +484,8 @@ def minimal_derivatives(sim, loop=None):
     sim.rhs.pressures(rho, sim.eos.rho0, sim.eos.c0, sim.eos.background_pressure, n, p)
     acc = np.empty((n, 2))
     dq = np.empty(n)
-    from solver import rhs_template as T
-
-    (loop or minimal_scheme5_pair_forces)(y.pos, y.vel, rho, vol, p, sim.nbr, sim.count, sim.lengths,
-                                          sim.par[T.P_H_INV], sim.par[T.P_SUPPORT2], sim.par[T.P_NORM_GRAD], n, acc, dq)
+    (loop or minimal_loop())(y.pos, y.vel, rho, vol, sim.mass, p, sim.nbr, sim.count, sim.lengths, sim.par, n, acc,
+                             dq)
     return Derivatives(acc, dq, 0.0, 0.0)
 
 
@@ -669,7 +582,7 @@ def disabled_physics_cost(resolution=100, hdx=1.3, repeats=31, sample_s=0.05, pr
     load_before = os.getloadavg()
     mu_case = 1.0 / 100.0  # Taylor-Green's default Re = 100: mu = rho0 U L / Re
     sims = {}
-    minimal_kinds = {"minimal": minimal_scheme5_pair_forces, "minimal-guard": minimal_scheme5_pair_forces_kernel_guard}
+    minimal_kinds = {"minimal": minimal_loop(), "minimal-guard": minimal_loop(kernel_guard=True)}
     for k, (conf, label, spec) in enumerate(PHYSICS_BUILDS):
         if isinstance(spec, str) and spec in minimal_kinds:
             continue

@@ -18,6 +18,7 @@ import pytest
 
 from solver import (AntuonoDiffusion, LinearEOS, MolteniColagrossiDiffusion, MonaghanGingoldViscosity,
                     MorrisViscosity, Particles, Simulation, WendlandC2)
+from solver.pairloop import pair_terms
 from solver.params import P_DIFF_COEF
 from sphverify import consistency as cs
 
@@ -42,14 +43,8 @@ def _simulation(pset, scheme, viscosity=None, diffusion=None):
 
 def _rhs(sim, vel=None, p=None, rho=None, grad_rho=None):
     """The solver's compiled pair loop on its own state, with some inputs replaced."""
-    pos, vel0, rho0, vol, mass, p0, grad0 = sim.pair_inputs(sim.state)
-    n = sim.n
-    acc, dq = np.zeros((n, 2)), np.zeros(n)
-    sim.rhs.pair_forces(pos, vel0 if vel is None else vel, rho0 if rho is None else rho, vol, mass,
-                        p0 if p is None else p, grad0 if grad_rho is None else grad_rho,
-                        sim.nbr, sim.count, sim.lengths, sim.par, n, acc, dq, np.zeros(n), np.zeros(n),
-                        np.zeros((n, 2)))
-    return acc, dq
+    terms = pair_terms(sim, vel=vel, p=p, rho=rho, grad_rho=grad_rho)
+    return terms.acc, terms.dq
 
 
 def _operators(sim, rho=None):

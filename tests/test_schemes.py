@@ -11,6 +11,7 @@ from solver import (
     Particles,
     Simulation,
 )
+from solver.pairloop import kernel_sums
 from tests.conftest import disc_blob
 
 ALL_SCHEMES = list(SCHEMES)
@@ -31,10 +32,7 @@ def momenta(sim):
 
 
 def kernel_sum(sim, pos, weight):
-    out = np.empty(sim.n)
-    sim._build_neighbours(pos)
-    sim.rhs.kernel_sums(pos, weight, sim.nbr, sim.count, sim.lengths, sim.par, sim.n, out)
-    return out
+    return kernel_sums(sim, weight, pos=pos)
 
 
 def test_scheme4_volume_rate_is_the_time_derivative_of_the_volume_estimator():
