@@ -1,7 +1,7 @@
 """The pair loop, written once: what ``solver.specialise`` writes into every generated loop.
 
 A template (``solver.rhs_template``, ``solver.operators_template``, ``solver.minimal_template``)
-is valid Python that states each loop in three forms the generator expands:
+is valid Python that states each loop in short forms the generator expands:
 
 - ``for j, dx, dy, r2 in pairs_within_support(i, pos, nbr, count, lengths, support2):`` runs
   over the neighbours ``j`` of particle ``i`` with ``r_ij = (dx, dy)`` (periodic minimum
@@ -23,8 +23,9 @@ Every loop reads its runtime scalars with one line,
 ``h_inv, support2, norm_w, norm_grad, eta2, mu, dim_factor, diff_coef, rho0, c0, p_background =
 loop_parameters(par)``.
 
-``pairs_within_support`` and ``body_of`` are also plain Python, so the template reads (and
-runs, uncompiled) as what it means.
+``pairs_within_support``, ``pairs_with_gradient`` and ``loop_parameters`` are also plain
+Python, so the template reads as what it means, and a loop without slot calls also runs
+uncompiled with the same result (``tests/test_registry.py`` compares the two).
 """
 from __future__ import annotations
 

@@ -2,7 +2,9 @@
 
 This file is valid Python and documents the loops, but it is not called directly:
 ``solver.specialise`` copies it into a generated module whose binding block names the chosen
-kernel, scheme, viscous term, EOS and diffusion, and sets the ``HAS_*`` constants. Numba
+kernel, scheme, viscous term, EOS and diffusion, and sets the ``HAS_*`` constants, and expands
+its loops (``solver.pairloop``: the one neighbour loop, the slot calls from the bound functions'
+declared parameters, ``pair_forces_corrected`` as the body of ``pair_forces``). Numba
 treats module globals as compile-time constants, so a term that is off is removed when the
 loop is compiled (no viscous work without viscosity, no diffusion work without diffusion).
 Verified by comparing ``inspect_asm()`` of the inviscid and MG builds (the inviscid loop has

@@ -68,3 +68,14 @@ def test_gradient_is_antisymmetric_in_the_compiled_pair_loop(name):
         np.testing.assert_allclose(force[0], -force[1], rtol=1e-12, atol=1e-15 * np.abs(force).max())
     r = np.linspace(0.01, kernel.support * h, 50)
     assert np.all(kernel.grad_factor(r, h) <= 0)
+
+
+def test_unguarded_wendland_derivative_equals_the_kernel_inside_the_support():
+    """The benchmark's control loop binds ``wendland_c2_dshape_over_q_within_support`` (no
+    ``q >= 2`` test): inside the support it is the kernel's ``f'(q)/q`` bit for bit."""
+    from solver.kernels import wendland_c2_dshape_over_q, wendland_c2_dshape_over_q_within_support
+
+    q = np.linspace(0.0, 2.0, 401)[:-1]
+    a = np.array([wendland_c2_dshape_over_q(x) for x in q])
+    b = np.array([wendland_c2_dshape_over_q_within_support(x) for x in q])
+    assert np.array_equal(a, b)

@@ -94,3 +94,46 @@ def test_no_solver_module_spells_a_component_name():
             continue
         found += [(path.name, line, s) for s, line in _string_constants(path) if s in names]
     assert not found, found
+
+
+def test_generated_neighbour_loop_means_what_the_template_says():
+    """``solver.pairloop`` expands ``for j, dx, dy, r2 in pairs_within_support(...)`` into an
+    inline loop: the compiled generated ``kernel_sums`` and ``renormalised_gradient`` equal the
+    template's own functions run as plain Python (the generator's pure-Python meaning of the
+    loop) to round-off (1e-13; the same sums in the same order, compiled vs interpreted)."""
+    import numpy as np
+
+    from solver import rhs_template
+    from solver.kernels import WendlandC2
+    from solver.neighbours import Box, neighbour_list
+    from solver.params import pair_parameters
+    from solver.specialise import specialise
+
+    rng = np.random.default_rng(2)
+    pos = rng.uniform(0.0, 1.0, (120, 2))
+    kernel = WendlandC2()
+    h = 0.12
+    box = Box((0.0, 0.0), (1.0, 1.0), (True, True))
+    nbr, count = neighbour_list(pos, kernel.radius(h), box, 64)
+    par = pair_parameters(kernel, h)
+    lengths = box.periodic_lengths()
+    vol = rng.uniform(0.5, 1.5, 120) / 120
+    field = np.sin(3 * pos[:, 0]) + pos[:, 1] ** 2
+    generated = specialise("solver.rhs_template", {})
+    for name, args, out in (("kernel_sums", (pos, vol, nbr, count, lengths, par, 120), np.empty(120)),
+                            ("renormalised_gradient", (pos, field, vol, nbr, count, lengths, par, 120),
+                             np.empty((120, 2)))):
+        compiled, plain = out.copy(), out.copy()
+        getattr(generated, name)(*args, compiled)
+        getattr(rhs_template, name).py_func(*args, plain)
+        np.testing.assert_allclose(compiled, plain, rtol=0, atol=1e-13 * np.abs(plain).max())
+        assert np.abs(plain).max() > 0
+
+
+def test_pair_loop_generator_refuses_a_malformed_neighbour_loop():
+    from solver import pairloop
+
+    with pytest.raises(ValueError, match="pairs_within_support takes 6 arguments and yields 4 values"):
+        pairloop.expand("def f(i):\n    for j, dx in pairs_within_support(i, pos):\n        pass\n", {})
+    with pytest.raises(ValueError, match="body_of\\(missing\\): no such function"):
+        pairloop.expand("def f(i):\n    body_of(missing)\n", {})
