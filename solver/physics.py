@@ -158,6 +158,20 @@ def morris_pair(dux, duy, dx, dy, r2, gx, gy, eta2, dim_factor):
 
 
 @njit(cache=True, inline="always")
+def espanol_revenga_pair(dux, duy, dx, dy, r2, gx, gy, eta2, rho_i, rho_j, V_i, V_j, rho0):
+    """Espanol & Revenga (2003), the viscous term of the transport-velocity scheme (Adami, Hu &
+    Adams 2013, eq. 8): ``m_i a_i = sum_j (V_i^2 + V_j^2) eta_ij [r_ij . grad_i W_ij / (r^2 +
+    eta^2)] u_ij`` with the inter-particle viscosity ``eta_ij = 2 eta_i eta_j / (eta_i + eta_j)``
+    (their eq. 6), ``eta_i = nu rho_i``, ``nu = mu / rho0``. As the loop's pair vector
+    (``a_i = (mu V_i / m_i) sum_j v_ij V_j``): ``v_ij = [(V_i^2 + V_j^2) / (V_i V_j)]
+    [2 rho_i rho_j / (rho0 (rho_i + rho_j))] [r_ij . grad_i W_ij / (r^2 + eta^2)] u_ij``.
+    With equal volumes and densities it is the Morris pair (docs/schemes.md, section 6)."""
+    s = (V_i * V_i + V_j * V_j) / (V_i * V_j) * (2.0 * rho_i * rho_j / (rho0 * (rho_i + rho_j))) \
+        * (dx * gx + dy * gy) / (r2 + eta2)
+    return s * dux, s * duy
+
+
+@njit(cache=True, inline="always")
 def corrected_difference(dux, duy, dx, dy, g00, g01, g10, g11):
     """``u_ij - G_i r_ij`` with ``G_i[a, b] = <d u_a / d x_b>_i`` (corrected): the pair difference
     of the corrected Laplacian, from which the linear part of ``u`` is removed, so that the
@@ -217,6 +231,18 @@ class MorrisViscosity:
 
     def dynamic_viscosity(self, h, c0, rho0, dim):
         return self.mu
+
+
+@dataclass(frozen=True)
+class EspanolRevengaViscosity(MorrisViscosity):
+    """Espanol & Revenga (2003) viscous term as the transport-velocity scheme writes it (Adami,
+    Hu & Adams 2013, eq. 8; ``espanol_revenga_pair``): a Morris-type sum with the volume weight
+    ``(V_i^2 + V_j^2)`` and the harmonic mean of ``eta_i = mu rho_i / rho0``; tends to
+    ``mu lap u`` (docs/schemes.md, section 6). Pairwise antisymmetric (momentum conserving),
+    not angular-momentum conserving. (A Morris viscosity by kind: same parameter, same limit.)"""
+
+    name: ClassVar[str] = "espanol-revenga"
+    pair = staticmethod(espanol_revenga_pair)
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,8 @@ Kinds: ``kernels``, ``schemes``, ``viscosities``, ``diffusions``, ``shiftings``,
   The generator (``solver.specialise``) writes each slot call from the bound function's
   parameters, which must be loop variables the slot offers (``SLOTS``); a function asking for
   anything else is refused when the registry is built, naming it;
+- ``options``: which run option (``sphverify.config`` name) each class parameter comes from,
+  beyond the case's ``mu`` of a physical viscosity;
 - its traits: ``is_physical_viscosity`` (a material viscosity: its time-step limit and the
   viscous reference solution apply), ``needs_walls``, ``needs_free_surface`` (a
   free-surface detection pass), ``conserves_angular_momentum`` and ``extra_passes`` (cost:
@@ -53,8 +55,8 @@ SLOTS: Mapping[str, Slot] = MappingProxyType({s.binding: s for s in (
     Slot("kernel_dshape_over_q", ("q",), 1, "f'(q)/q, grad_i W_ij = sigma/h^(d+2) f'(q)/q r_ij"),
     Slot("momentum_coefficient", _PARTICLE_PAIR, 1, "c_ij of du_i/dt = sum_j c_ij grad_i W_ij"),
     Slot("evolution_coefficient", _PARTICLE_PAIR, 1, "e_ij of dq_i/dt = sum_j e_ij u_ij . grad_i W_ij"),
-    Slot("viscous_pair", ("dux", "duy", "dx", "dy", "r2", "gx", "gy", "eta2", "dim_factor") + _PARTICLE_PAIR
-         + ("rho0",), 2,
+    Slot("viscous_pair", ("dux", "duy", "dx", "dy", "r2", "gx", "gy", "eta2", "dim_factor", "rho_i", "rho_j",
+                          "V_i", "V_j", "m_i", "m_j", "rho0"), 2,
          "vector v_ij of a_i = (mu V_i / m_i) sum_j v_ij V_j"),
     Slot("pressure_of", ("rho", "rho0", "c0", "p_background"), 1, "the equation of state p(rho)"),
 )})
@@ -95,6 +97,7 @@ class Entry:
     conserves_angular_momentum: bool = True
     extra_passes: int = 0
     component: object = None  # a ready instance where the entry is one (the schemes)
+    options: Mapping[str, str] = field(default_factory=dict)  # class parameter -> run option it comes from
 
     def signature(self, binding: str) -> tuple:
         """The declared arguments of this entry's function in slot ``binding``."""
@@ -103,6 +106,12 @@ class Entry:
     def build(self, *args, **kwargs):
         """The component (the registered instance for a scheme)."""
         return self.component if self.component is not None else self.cls(*args, **kwargs)
+
+    def from_options(self, options, **extra):
+        """The component from run options (``options[name]`` or ``options.name``) by ``options``,
+        plus ``extra`` (e.g. the case's ``mu``)."""
+        get = options.__getitem__ if isinstance(options, Mapping) else lambda k: getattr(options, k)
+        return self.build(**{p: get(o) for p, o in self.options.items()}, **extra)
 
 
 class Kind(Mapping):
@@ -158,28 +167,36 @@ viscosities = Kind("viscosity", [
           slots={"viscous_pair": P.morris_pair}, is_physical_viscosity=True, conserves_angular_momentum=False),
     Entry("viscosity", "artificial", P.ArtificialViscosity,
           "Monaghan's artificial viscosity: MG with mu = alpha h c0 rho0 / (2 (d+2))",
-          slots={"viscous_pair": P.monaghan_gingold_pair}),
+          slots={"viscous_pair": P.monaghan_gingold_pair}, options={"alpha": "alpha"}),
     # a pre-pass (L_i, G_i, tr N_i); order 4 adds two passes of pre-pass + pair loop per RHS
     Entry("viscosity", "corrected", P.CorrectedLaplacianViscosity,
           "corrected Laplacian (Morris pair of u_ij - G_i r_ij, normalised by 2 / tr N_i)",
           slots={"viscous_pair": P.morris_pair}, prepasses=("correction_terms",), is_physical_viscosity=True,
-          conserves_angular_momentum=False, extra_passes=1),
+          conserves_angular_momentum=False, extra_passes=1, options={"order": "laplacian_order"}),
+    Entry("viscosity", "espanol-revenga", P.EspanolRevengaViscosity,
+          "Espanol & Revenga (2003), transport-velocity form (Adami et al. 2013, eq. 8); tends to mu lap u",
+          slots={"viscous_pair": P.espanol_revenga_pair}, is_physical_viscosity=True,
+          conserves_angular_momentum=False),
 ], optional=True)
 
 diffusions = Kind("diffusion", [
-    Entry("diffusion", "molteni-colagrossi", P.MolteniColagrossiDiffusion, "Molteni & Colagrossi (2009)"),
+    Entry("diffusion", "molteni-colagrossi", P.MolteniColagrossiDiffusion, "Molteni & Colagrossi (2009)",
+          options={"delta": "delta"}),
     Entry("diffusion", "antuono", P.AntuonoDiffusion,
           "Antuono et al. (2010): MC with the renormalised density gradients of a pre-pass",
-          prepasses=("renormalised_gradient",), extra_passes=1),
+          prepasses=("renormalised_gradient",), extra_passes=1, options={"delta": "delta"}),
     Entry("diffusion", "antuono-lagged", P.LaggedAntuonoDiffusion,
-          "Antuono's form, the gradients of the previous evaluation (accumulated in the pair loop)"),
+          "Antuono's form, the gradients of the previous evaluation (accumulated in the pair loop)",
+          options={"delta": "delta"}),
 ], optional=True)
 
 shiftings = Kind("shifting", [
     Entry("shifting", "delta-plus", P.DeltaPlusShifting, "delta+-SPH particle shifting (Sun et al. 2017)",
           prepasses=("surface_and_shifting_terms",), needs_free_surface=True),
     Entry("shifting", "ipst", P.IteratedShifting, "iterated particle shifting (after Huang et al. 2019)",
-          prepasses=("surface_and_shifting_terms",), needs_free_surface=True),
+          prepasses=("surface_and_shifting_terms",), needs_free_surface=True,
+          options={"iterations": "shift_iterations", "tolerance": "shift_tolerance", "every": "shift_every",
+                   "taylor_order": "shift_taylor_order"}),
 ], optional=True)
 
 walls = Kind("walls", [

@@ -7,18 +7,27 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 import numpy as np
+from solver import registry
 from solver.kernels import Kernel
 from solver.neighbours import neighbour_list
 from solver.params import pair_parameters
 from solver.specialise import specialise
 
-from .sets import DISC_RADIUS, ETA2_FACTOR, NORMS, OPERATOR_NAMES, ParticleSet, REGIONS, SCALAR_FIELDS, ScalarField, VECTOR_FIELDS, VISCOSITIES, estimated_pairs, make_set
+from .sets import DISC_RADIUS, ETA2_FACTOR, NORMS, OPERATOR_NAMES, OPERATORS, ParticleSet, REGIONS, SCALAR_FIELDS, ScalarField, VECTOR_FIELDS, VISCOSITIES, estimated_pairs, make_set
 
 
 def operators_module(kernel: Kernel):
     """The operator loops specialised for ``kernel`` (one generated module per kernel)."""
     return specialise("solver.operators_template",
                       {"kernel_shape": kernel.shape, "kernel_dshape_over_q": kernel.dshape_over_q})
+
+
+def viscous_operator_module(kernel: Kernel, viscosity: str):
+    """The operator loops specialised for ``kernel`` and the registry viscosity ``viscosity``
+    (its ``viscous_pair``; ``viscous_operator`` sums it as the right-hand side does)."""
+    return specialise("solver.operators_template",
+                      {"kernel_shape": kernel.shape, "kernel_dshape_over_q": kernel.dshape_over_q,
+                       "viscous_pair": registry.viscosities[viscosity].slots["viscous_pair"]})
 
 
 def kernel_parameters(kernel: Kernel, h: float, eta2_factor: float = ETA2_FACTOR) -> np.ndarray:
@@ -67,6 +76,9 @@ def evaluate_operators(pset: ParticleSet, kernel: Kernel, scalar_fields=None, ve
     nv = len(vector_fields)
     u = np.ascontiguousarray(np.stack([vf.value(x, y) for vf in vector_fields], 1)) if nv else np.zeros((n, 0, 2))
     out.update(vector_operator_arrays(mod, pos, vol, mass, rho, u, neighbours, lengths, par))
+    for visc in VISCOSITIES:  # the viscous terms the fused vector loop does not compute
+        if visc not in out:
+            out[visc] = viscous_operator_arrays(kernel, visc, pos, vol, mass, u, neighbours, lengths, par)
     out.update(p=f, u=u, scalar_fields=scalar_fields, vector_fields=vector_fields)
     return out
 
@@ -97,6 +109,19 @@ def vector_operator_arrays(mod, pos, vol, mass, rho, u, neighbours, lengths, par
     return arr
 
 
+def viscous_operator_arrays(kernel, viscosity, pos, vol, mass, u, neighbours, lengths, par) -> np.ndarray:
+    """``viscous_operator`` of the registry viscosity ``viscosity`` on fields ``u[i, v, :]``
+    (``(n, v, 2)``), with the density ``m / V`` of a run at rest (``rho0`` on the study's sets):
+    the viscous acceleration is ``mu V_i / m_i`` times it."""
+    n, nv = pos.shape[0], u.shape[1]
+    nbr, count = neighbours
+    out = np.zeros((n, nv, 2))
+    if nv:
+        viscous_operator_module(kernel, viscosity).viscous_operator(pos, vol, mass, mass / vol, u, nbr, count,
+                                                                   lengths, par, n, out)
+    return out
+
+
 def particle_errors(res: dict, x, y, eta0: dict | None = None) -> dict:
     """Per-particle error magnitudes ``{(operator, field): e_i}`` of an evaluation ``res``
     (``evaluate_operators``) against the exact operators of its fields. ``eta0`` is an
@@ -119,6 +144,13 @@ def particle_errors(res: dict, x, y, eta0: dict | None = None) -> dict:
         out[("mg", vf.name)] = np.linalg.norm(res["mg"][:, v] - (lap + 2.0 * gdiv), axis=1)
         out[("mg-vs-lap", vf.name)] = np.linalg.norm(res["mg"][:, v] - lap, axis=1)
         out[("morris", vf.name)] = np.linalg.norm(res["morris"][:, v] - lap, axis=1)
+        target = {"lap u": lap, "lap u + 2 grad div u": lap + 2.0 * gdiv}
+        for visc in VISCOSITIES:  # the other registry viscosities against their limit
+            if (visc, vf.name) not in out:
+                out[(visc, vf.name)] = np.linalg.norm(res[visc][:, v] - target[OPERATORS[visc][1]], axis=1)
+                if eta0 is not None:
+                    out[(f"{visc}-eta0", vf.name)] = np.linalg.norm(eta0[visc][:, v] - target[OPERATORS[visc][1]],
+                                                                    axis=1)
         if eta0 is not None:
             out[("mg-eta0", vf.name)] = np.linalg.norm(eta0["mg"][:, v] - (lap + 2.0 * gdiv), axis=1)
             out[("morris-eta0", vf.name)] = np.linalg.norm(eta0["morris"][:, v] - lap, axis=1)
@@ -217,8 +249,8 @@ def integrated_quantities(pset: ParticleSet, res: dict, mu=1.0, rho0=1.0) -> dic
       (first scalar and first vector field); the SPH sum equals ``-sum_i V_i u_i . <grad p>_i``
       of the symmetric gradient exactly (pairwise antisymmetry), whose surface singularity
       ``2 p_i I2_i`` is what carries the boundary term;
-    - per vector field the viscous power ``P = -sum_i m_i u_i . visc_i`` of MG and Morris
-      (``visc_i = (mu / rho_i)`` times the sums, ``m_i = rho0 V_i``).
+    - per vector field the viscous power ``P = -sum_i m_i u_i . visc_i`` of each of
+      ``VISCOSITIES`` (``visc_i = (mu / rho_i)`` times the sums, ``m_i = rho0 V_i``).
     """
     V = pset.vol
     p = res["p"][:, 0]
@@ -237,7 +269,7 @@ def integrated_quantities(pset: ParticleSet, res: dict, mu=1.0, rho0=1.0) -> dic
     return out
 
 
-ETA0_OPERATORS = ("laplacian-eta0", "mg-eta0", "morris-eta0")
+ETA0_OPERATORS = ("laplacian-eta0",) + tuple(f"{v}-eta0" for v in VISCOSITIES)
 
 
 ALL_OPERATORS = OPERATOR_NAMES + ETA0_OPERATORS

@@ -33,7 +33,9 @@ REGIONS = ("interior", "surface")
 NORMS = ("l2", "linf")
 
 
-VISCOSITIES = ("mg", "morris")
+# the viscous terms of the study (solver.registry names); beyond MG and Morris (one fused loop)
+# each is evaluated by its own registry pair function (operators.viscous_operator_arrays)
+VISCOSITIES = ("mg", "morris", "espanol-revenga")
 
 
 @dataclass
@@ -278,6 +280,7 @@ OPERATORS = {
     "mg": ("vector", "lap u + 2 grad div u"),
     "mg-vs-lap": ("vector", "lap u (MG against the wrong limit)"),
     "morris": ("vector", "lap u"),
+    "espanol-revenga": ("vector", "lap u"),
     "I2": ("none", "0"),
     "I4": ("none", "0"),
 }

@@ -353,7 +353,9 @@ def _assemble(plan, err_a, err_b, err_c, n_part, integ, power, exact, kernels):
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = np.where(np.abs(ref) > 1e-12, power / ref, np.nan)
     var("dissipation_ratio", dims_p, ratio, "viscous_power / int 2 mu D:D dV")
-    theory = np.stack([exact["2DD"] + exact["div2"], exact["grad2"]])[:, :, None, None, :, None, :]
+    # what each term dissipates in theory, by its limit: mu lap u + 2 mu grad div u, or mu lap u
+    by_limit = {"lap u + 2 grad div u": exact["2DD"] + exact["div2"], "lap u": exact["grad2"]}
+    theory = np.stack([by_limit[OPERATORS[v][1]] for v in VISCOSITIES])[:, :, None, None, :, None, :]
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio_theory = np.where(np.abs(theory) > 1e-12, power / theory, np.nan)
     var("dissipation_ratio_theory", dims_p, ratio_theory,
