@@ -296,7 +296,7 @@ def test_viscous_terms_at_the_free_surface(quick):
 def test_integrated_dissipation_ratio_on_the_disc(quick, kernel):
     r = quick["integrated_dissipation_ratio"]
     assert set(r.dims) == {"viscosity", "resolution"}
-    assert list(r["viscosity"].values) == ["mg", "morris"]
+    assert list(r["viscosity"].values) == ["mg", "morris", "espanol-revenga"]  # sets.VISCOSITIES
     mg, morris = r.sel(viscosity="mg"), r.sel(viscosity="morris")
     # MG -> 1, Morris -> 1/2 (|grad u|^2 = 2 A^2 = half of 2 D:D = 4 A^2). At the finest quick
     # resolution (160, h = 0.0125): measured 1.0144 and 0.4887. The h -> 0 limit on a lattice is

@@ -84,7 +84,8 @@ def _simulation(viscosity, vel, pos, vol, rho, h):
 def test_momentum_is_conserved_to_round_off_on_unequal_volumes():
     """``m_i a_i = sum_j F_ij`` with ``F_ij = -F_ji`` (the weight, ``eta_ij`` and
     ``r_ij . grad_i W_ij`` are symmetric, ``u_ij`` antisymmetric): ``sum_i m_i a_i = 0`` up to
-    the round-off of the per-pair products, ~1e-15 of ``sum_i |m_i a_i|`` (bound 1e-12)."""
+    the round-off of the per-pair products, measured 1.4e-17 of ``sum_i |m_i a_i|`` (bound
+    1e-14). On this set it differs from Morris by 3.9 % of the largest acceleration."""
     pos, vol, rho, h = _scattered_set()
     rng = np.random.default_rng(1)
     vel = rng.normal(size=pos.shape)
@@ -92,7 +93,7 @@ def test_momentum_is_conserved_to_round_off_on_unequal_volumes():
     terms = pair_terms(sim, p=np.zeros(sim.n))  # no pressure: the viscous force alone
     m = sim.mass[:, None]
     force = m * terms.acc
-    assert np.abs(force.sum(0)).max() <= 1e-12 * np.abs(force).sum()
+    assert np.abs(force.sum(0)).max() <= 1e-14 * np.abs(force).sum()
     # and it is not Morris here (the test would not tell them apart otherwise)
     morris = pair_terms(_simulation(MorrisViscosity(mu=0.3), vel, pos, vol, rho, h), p=np.zeros(sim.n)).acc
     assert np.abs(terms.acc - morris).max() > 1e-2 * np.abs(morris).max()
@@ -102,7 +103,8 @@ def test_power_is_the_pairwise_dissipation_on_unequal_volumes():
     """The viscous power the loop reports, ``-sum_i m_i u_i . a_i``, is (pairwise
     antisymmetry) ``-(1/2) sum_ij (V_i^2 + V_j^2) eta_ij s_ij |u_ij|^2 >= 0`` with
     ``s_ij = r_ij . grad_i W_ij / (r^2 + eta^2) <= 0``: the same number summed over pairs in
-    numpy, to round-off (1e-12)."""
+    numpy, to round-off (measured: equal to the last bit on four seeds, while a 1e-7 change of
+    ``eta_ij`` shows as 5e-8; bound 1e-12)."""
     pos, vol, rho, h = _scattered_set(seed=9)
     x, y = pos[:, 0], pos[:, 1]
     vel = np.column_stack([np.sin(2 * np.pi * y), 0.5 * np.cos(2 * np.pi * x)])
@@ -160,10 +162,11 @@ def test_a_solver_run_decays_a_shear_wave_at_the_viscous_rate():
     """``Simulation(viscosity=EspanolRevengaViscosity(mu))`` on a periodic lattice with the
     shear wave ``u = U sin(k y)``: the Navier-Stokes solution decays as ``exp(-nu k^2 t)``,
     so the kinetic energy as ``exp(-2 nu k^2 t)``. Resolution 20, h/dx 1.5, scheme 5, c0 10,
-    nu = 0.05, t = 0.05 (KE falls by 18 %): the measured decay rate is within 3 % of 2 nu k^2
-    (kernel smoothing O(h^2) ~ 1 % plus the eta bias 1.6 %; bound 5 %). The viscous energy the
-    solver integrates closes the budget: KE(0) - KE(t) = E_visc(t) to 1 % of the loss (the
-    acoustic energy left by the start from rest-pressure is below that)."""
+    nu = 0.05, t = 0.05 (14 RK4 steps, KE falls by 17.4 %): measured rate / (2 nu k^2) = 0.969,
+    the eta bias (1.6 %) plus the kernel's O((kh)^2) smoothing at kh = 0.47; bound 5 %. The
+    viscous energy the solver integrates closes the budget: KE(0) - KE(t) = E_visc(t), measured
+    to 7e-7 of the loss (the time integration of the power; the flow is solenoidal, so no
+    acoustic energy to speak of); bound 1e-5."""
     n, mu, U = 20, 0.05, 0.1
     dx = 1.0 / n
     g = (np.arange(n) + 0.5) * dx
@@ -182,7 +185,7 @@ def test_a_solver_run_decays_a_shear_wave_at_the_viscous_rate():
     ke1 = kinetic(sim)
     rate = -np.log(ke1 / ke0) / sim.time
     assert abs(rate / (2 * mu * k * k) - 1.0) < 0.05, rate / (2 * mu * k * k)
-    assert abs((ke0 - ke1) - sim.state.e_visc) < 0.01 * (ke0 - ke1)
+    assert abs((ke0 - ke1) - sim.state.e_visc) < 1e-5 * (ke0 - ke1)
 
 
 def test_consistency_study_has_its_rows():
