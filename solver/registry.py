@@ -157,26 +157,30 @@ schemes = Kind("scheme", [
     Entry("scheme", s.name, P.Scheme, s.description, component=s,
           slots={"momentum_coefficient": s.momentum, "evolution_coefficient": s.evolution},
           prepasses=("correction_terms",) if s.corrected else (),
-          conserves_angular_momentum=False, extra_passes=int(s.corrected))
+          # central pair forces (docs/schemes.md section 5); the corrected scheme's L_i grad W is not
+          conserves_angular_momentum=not s.corrected, extra_passes=int(s.corrected))
     for s in P.ALL_SCHEMES.values()], optional=False)
 
+def _viscosity(cls, summary, **traits) -> Entry:
+    """A viscosity entry: its name, pair function and angular-momentum trait are the class's own."""
+    return Entry("viscosity", cls.name, cls, summary, slots={"viscous_pair": cls.pair},
+                 conserves_angular_momentum=cls.conserves_angular_momentum, **traits)
+
+
 viscosities = Kind("viscosity", [
-    Entry("viscosity", "mg", P.MonaghanGingoldViscosity, "Monaghan & Gingold (1983); tends to mu lap u + 2 mu grad div u",
-          slots={"viscous_pair": P.monaghan_gingold_pair}, is_physical_viscosity=True),
-    Entry("viscosity", "morris", P.MorrisViscosity, "Morris, Fox & Zhu (1997); tends to mu lap u",
-          slots={"viscous_pair": P.morris_pair}, is_physical_viscosity=True, conserves_angular_momentum=False),
-    Entry("viscosity", "artificial", P.ArtificialViscosity,
-          "Monaghan's artificial viscosity: MG with mu = alpha h c0 rho0 / (2 (d+2))",
-          slots={"viscous_pair": P.monaghan_gingold_pair}, options={"alpha": "alpha"}),
+    _viscosity(P.MonaghanGingoldViscosity, "Monaghan & Gingold (1983); tends to mu lap u + 2 mu grad div u",
+               is_physical_viscosity=True),
+    _viscosity(P.MorrisViscosity, "Morris, Fox & Zhu (1997); tends to mu lap u", is_physical_viscosity=True),
+    _viscosity(P.ArtificialViscosity, "Monaghan's artificial viscosity: MG with mu = alpha h c0 rho0 / (2 (d+2))",
+               options={"alpha": "alpha"}),
     # a pre-pass (L_i, G_i, tr N_i); order 4 adds two passes of pre-pass + pair loop per RHS
-    Entry("viscosity", "corrected", P.CorrectedLaplacianViscosity,
-          "corrected Laplacian (Morris pair of u_ij - G_i r_ij, normalised by 2 / tr N_i)",
-          slots={"viscous_pair": P.morris_pair}, prepasses=("correction_terms",), is_physical_viscosity=True,
-          conserves_angular_momentum=False, extra_passes=1, options={"order": "laplacian_order"}),
-    Entry("viscosity", "espanol-revenga", P.EspanolRevengaViscosity,
-          "Espanol & Revenga (2003), transport-velocity form (Adami et al. 2013, eq. 8); tends to mu lap u",
-          slots={"viscous_pair": P.espanol_revenga_pair}, is_physical_viscosity=True,
-          conserves_angular_momentum=False),
+    _viscosity(P.CorrectedLaplacianViscosity,
+               "corrected Laplacian (Morris pair of u_ij - G_i r_ij, normalised by 2 / tr N_i)",
+               prepasses=("correction_terms",), is_physical_viscosity=True, extra_passes=1,
+               options={"order": "laplacian_order"}),
+    _viscosity(P.EspanolRevengaViscosity,
+               "Espanol & Revenga (2003), transport-velocity form (Adami et al. 2013, eq. 8); tends to mu lap u",
+               is_physical_viscosity=True),
 ], optional=True)
 
 diffusions = Kind("diffusion", [

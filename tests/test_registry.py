@@ -30,6 +30,10 @@ def test_physical_viscosity_trait_counts_the_corrected_laplacian():
     physical = {n for n, e in registry.viscosities.items() if e.is_physical_viscosity}
     assert {"mg", "morris", "corrected"} <= physical
     assert "artificial" not in physical
+    # central pair forces conserve angular momentum; Morris-type and the corrected scheme do not
+    assert registry.viscosities["mg"].conserves_angular_momentum
+    assert not registry.viscosities["morris"].conserves_angular_momentum
+    assert registry.schemes["5"].conserves_angular_momentum and not registry.schemes["corrected"].conserves_angular_momentum
     assert registry.is_physical_viscosity("corrected") and not registry.is_physical_viscosity("none")
 
 
