@@ -95,10 +95,13 @@ def atomic_savefig(fig, path, **kwargs) -> Path:
     return Path(path)
 
 
-def write_dataset(ds: xr.Dataset, path) -> Path:
+def write_dataset(ds: xr.Dataset, path, title: str | None = None) -> Path:
     """Write ``ds`` to netCDF at ``path`` atomically: a temporary file in the same folder,
     then ``os.replace``, so an interrupted write leaves either the old file or none. A write
-    that fails (full disk, read-only folder) raises ``OutputError`` naming the file."""
+    that fails (full disk, read-only folder) raises ``OutputError`` naming the file. Every
+    dataset gets its CF-1.10 metadata here (``sphverify.cf.conform``; ``title``)."""
+    from sphverify.cf import conform
+
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -107,6 +110,7 @@ def write_dataset(ds: xr.Dataset, path) -> Path:
         os.close(fd)
     except OSError as e:
         raise OutputError(f"cannot write {str(path)!r}: {e.strerror or e}") from None
+    ds = conform(ds.copy(), title=title)
     ds.attrs[WRITTEN_BY] = WRITTEN_BY_VALUE
     try:
         ds.to_netcdf(tmp)
@@ -139,10 +143,13 @@ def read_dataset(path) -> xr.Dataset:
         raise FileNotFoundError(f"dataset {str(path)!r} does not exist")
     try:
         with xr.open_dataset(path) as ds:
-            return ds.load()
+            loaded = ds.load()
     except Exception as e:  # netCDF4/HDF5 raise a variety of types for truncated files
         first_line = str(e).strip().splitlines()[0] if str(e).strip() else ""
         raise ConfigError(f"dataset {str(path)!r} is not a readable netCDF file ({type(e).__name__}: {first_line})") from None
+    from sphverify.cf import unconform
+
+    return unconform(loaded)  # the case-scale units the writers gave (the file has CF units)
 
 
 # --------------------------------------------------------------------------------------------

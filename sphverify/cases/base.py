@@ -139,10 +139,13 @@ def scales(length: str, time: str, density: str, rate: str | None = None, per_de
     depth = " per unit depth" if per_depth else ""
     f = rate or f"1/({time})"
     fr = f if rate and rate.isidentifier() else f"({f})"
-    return {"time": time, "length": length, "speed": f"{length} {fr}", "density": density,
-            "pressure": f"{density} {length}^2 {fr}^2", "energy": f"{density} {length}^4 {fr}^2{depth}",
-            "power": f"{density} {length}^4 {fr}^3{depth}", "momentum": f"{density} {length}^3 {fr}{depth}",
-            "angular_momentum": f"{density} {length}^4 {fr}{depth}", "rate": f}
+    from sphverify.units import simplify_units
+
+    raw = {"time": time, "length": length, "speed": f"{length} {fr}", "density": density,
+           "pressure": f"{density} {length}^2 {fr}^2", "energy": f"{density} {length}^4 {fr}^2{depth}",
+           "power": f"{density} {length}^4 {fr}^3{depth}", "momentum": f"{density} {length}^3 {fr}{depth}",
+           "angular_momentum": f"{density} {length}^4 {fr}{depth}", "rate": f}
+    return {k: simplify_units(v) for k, v in raw.items()}  # "L (U/L)" reads "U"
 
 
 def initial_density(p, config, c0: float, rho0: float = 1.0) -> np.ndarray:

@@ -286,9 +286,22 @@ def _assemble(plan, err_a, err_b, err_c, n_part, integ, power, exact, kernels):
     )
     ds = ds.assign_coords(h_eps=ds["hdx_eps"] / ds["resolution_eps"])
 
+    coord_attrs = {
+        "particle_set": "particle set", "layout": "particle layout", "kernel": "smoothing kernel",
+        "operator": "SPH operator", "field": "test field", "region": "region of the set the error is reduced over",
+        "norm": "norm over the region", "hdx": "smoothing length over spacing h/dx",
+        "resolution": "particles per unit length (domain length 1)", "viscosity": "viscous term",
+        "hdx_fixed_h": "h/dx of sweep B (fixed h)", "eps": "exponent eps of sweep C, h ~ dx^(1 - eps)",
+        "eps_level": "refinement level of sweep C", "h": "smoothing length (domain length 1)",
+        "resolution_fixed_h": "particles per unit length of sweep B", "resolution_eps": "particles per unit length of sweep C",
+        "hdx_eps": "h/dx of sweep C", "h_eps": "smoothing length of sweep C (domain length 1)",
+    }
+    for name, long_name in coord_attrs.items():
+        ds[name].attrs.update(long_name=long_name, units="1")  # lengths in the unit domain: dimensionless
+
     def var(name, dims, data, description, units="1"):
         ds[name] = (dims, data)
-        ds[name].attrs.update(description=description, units=units)
+        ds[name].attrs.update(long_name=description, description=description, units=units)
 
     var("error", base + ("hdx", "resolution"), err_a,
         "absolute operator error, per particle the Euclidean norm (Frobenius for I4), reduced "
@@ -335,7 +348,7 @@ def _assemble(plan, err_a, err_b, err_c, n_part, integ, power, exact, kernels):
     var("weak_div_by_parts", dims_i, integ["weak_div_by_parts"],
         "-sum_i V_i u_i . <grad p>_i (symmetric gradient); equals weak_div_sph to round-off")
     var("weak_div_exact", dims_i, integ["p_div_u"], "int p div u dV over the set's domain")
-    var("weak_div_boundary", dims_i, integ["boundary"], "oint p u.n dS")
+    var("weak_div_boundary", dims_i, integ["boundary"], "boundary integral of p u . n over the set's boundary")
     var("weak_div_volume", dims_i, integ["u_grad_p"], "int u . grad p dV (exact = boundary - volume)")
     werr = np.abs(integ["weak_div_sph"] - integ["p_div_u"])
     var("weak_div_error", dims_i, werr, "|sum_i V_i p_i <div u>_i - int p div u dV|")
@@ -376,7 +389,7 @@ def _assemble(plan, err_a, err_b, err_c, n_part, integ, power, exact, kernels):
                                           hdx=plan.dissipation_hdx)
         ds["integrated_dissipation_ratio"] = sel.drop_vars(["particle_set", "layout", "kernel", "field", "hdx", "h"])
         ds["integrated_dissipation_ratio"].attrs.update(
-            description=(f"disc, u = (x, -y): viscous power / int 2 mu D:D dV ({plan.layouts[0]}, "
+            long_name="integrated viscous power over int 2 mu D:D dV, disc", description=(f"disc, u = (x, -y): viscous power / int 2 mu D:D dV ({plan.layouts[0]}, "
                          f"{plan.dissipation_kernel}, h/dx = {plan.dissipation_hdx:g}); "
                          "theory: mg -> 1, morris -> 1/2"), units="1")
     var("eta_bias", ("kernel",), np.array([eta_bias(kernels[k]) for k in plan.kernels]),
