@@ -102,3 +102,44 @@ class SweepProgress:
             self._write(f"{self.label}: {self.done} ran ({self.ok} ok" + (f", {failed} failed" if failed else "")
                         + ")" + (f", {self.skipped} already done" if self.skipped else "")
                         + f", {time.perf_counter() - self.t0:.1f} s")
+
+
+class StepProgress:
+    """One flushed line per finished step of a long command whose steps have known relative
+    costs (``weights``), with the time so far and an estimate of the time left (the elapsed
+    time per unit of weight done, times the weight left)::
+
+        report [3/9] study taylor_green done, 41 s so far, about 70 s left
+
+    Written whether or not the stream is a terminal (so that it shows under make);
+    ``enabled=False`` prints nothing."""
+
+    def __init__(self, label: str, weights: dict, stream=None, enabled: bool = True, clock=time.perf_counter):
+        self.stream = stream or sys.stderr
+        self.enabled = enabled
+        self.label = label
+        self.weights = {k: max(float(w), 1e-9) for k, w in weights.items()}
+        self.total = sum(self.weights.values())
+        self.clock = clock
+        self.t0 = clock()
+        self.done_weight = 0.0
+        self.n_done = 0
+
+    def estimate_left(self) -> float:
+        """Seconds left at the rate so far (NaN before the first step)."""
+        if self.done_weight <= 0:
+            return float("nan")
+        elapsed = self.clock() - self.t0
+        return elapsed / self.done_weight * (self.total - self.done_weight)
+
+    def step_done(self, name: str) -> str:
+        self.n_done += 1
+        self.done_weight += self.weights.get(name, 0.0)
+        elapsed = self.clock() - self.t0
+        left = self.estimate_left()
+        line = (f"{self.label} [{self.n_done}/{len(self.weights)}] {name} done, {elapsed:.0f} s so far"
+                + (f", about {left:.0f} s left" if self.n_done < len(self.weights) and left == left else ""))
+        if self.enabled:
+            self.stream.write(line + "\n")
+            self.stream.flush()
+        return line

@@ -46,7 +46,7 @@ from sphverify.config import ConfigError
 from sphverify.io import atomic_path, atomic_write
 
 from .common import DEFAULT_REPORTS, DEFAULT_THRESHOLDS, HTML_FILE, PDF_FILE, _style
-from .layout import ReportWriter, Table
+from .layout import ReportWriter, Table, display_path
 from .data import StudyData, load_study_data
 from .sections import (bench_section, consistency_section, stability_section, study_section, threshold_rows,
                        threshold_summary, thresholds_section, verdict_section, workprecision_section)
@@ -107,7 +107,7 @@ def _resolve_thresholds(thresholds) -> list[Path]:
     return out
 
 
-def _section(w, title, fn, *args, strict=False):
+def _section(w, title, fn, *args, strict=False, progress=None):
     """Run a section; an error becomes a note in the report (or is raised with ``strict``)."""
     try:
         fn(w, *args)
@@ -117,14 +117,53 @@ def _section(w, title, fn, *args, strict=False):
         if w.section != title:
             w.heading(title, 1)
         w.note(f"could not render this section: {type(e).__name__}: {e}")
+    if progress is not None:
+        progress.step_done(title)
+
+
+def add_bookmarks(pdf_path, outline) -> None:
+    """A PDF outline (bookmarks) from ``outline`` ``[(level, title, page index)]``: level 1
+    entries at the top, level 2 under the level 1 before them. matplotlib's PdfPages writes no
+    outline, so pypdf adds it to the finished file (rewritten in place)."""
+    from pypdf import PdfReader, PdfWriter
+
+    reader = PdfReader(str(pdf_path))
+    writer = PdfWriter(clone_from=reader)
+    n = len(writer.pages)
+    parent = None
+    for level, text, page in outline:
+        page = min(max(int(page), 0), n - 1)
+        if level == 1:
+            parent = writer.add_outline_item(text, page)
+        elif level == 2:
+            writer.add_outline_item(text, page, parent=parent)
+    writer.page_mode = "/UseOutlines"  # a viewer opens with the bookmarks shown
+    with open(pdf_path, "wb") as f:
+        writer.write(f)
+
+
+def _weights(studies, found) -> dict:
+    """Relative cost of each section of the report (a study: its figures, about one per run)."""
+    w = {"Verdicts": 2.0}
+    for s in studies:
+        w[f"Study {s.name} ({s.case or 'unknown case'})"] = 2.0 + len(s.runs)
+    w["CI thresholds"] = 1.0
+    for flag, name, weight in ((found.consistency, "Operator consistency", 3.0),
+                               (found.stability, "Time-step stability", 1.0),
+                               (found.bench, "Benchmarks", 1.0 + len(found.bench or [])),
+                               (found.workprecision, "Work-precision studies", 2.0)):
+        if flag:
+            w[name] = weight
+    return w
 
 
 def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=None, out_pdf=None,
-                 strict=False) -> tuple[Path, Path]:
+                 strict=False, progress: bool = False) -> tuple[Path, Path]:
     """Build ``<reports_dir>/index.html`` and ``<reports_dir>/report.pdf`` (or ``out_html`` /
     ``out_pdf``) from the datasets under ``reports_dir`` (module docstring). ``thresholds``:
     the CI thresholds file (None: no threshold section). With ``strict`` an error in a section
-    is raised instead of being reported in the document. Returns (html_path, pdf_path)."""
+    is raised instead of being reported in the document; ``progress``: one line per section on
+    stderr with an estimate of the time left. Returns (html_path, pdf_path)."""
     from sphverify.check import load_thresholds
     from sphverify.provenance import git_commit
 
@@ -149,7 +188,6 @@ def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=
             if strict:
                 raise
             t_errors[threshold_path] = f"{type(e).__name__}: {e}"
-    rows = [r for rs in by_file.values() for r in rs] if by_file else None
     t_error = "; ".join(f"{p}: {e}" for p, e in t_errors.items()) or ("no thresholds file given" if not by_file
                                                                       else None)
     from sphverify.verdicts import all_rows
@@ -161,44 +199,58 @@ def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=
             raise
         verdicts = []
 
+    from sphverify.progress import StepProgress
+
+    from .layout import set_path_display
+    from .style import reset_styles
+
+    reset_styles()  # colours assigned afresh, then fixed for the whole report
+    set_path_display(reports_dir)  # no absolute path of this machine in the text
+    steps = StepProgress("report", _weights(studies, found), enabled=progress)
     title = "sphverify verification report"
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     import sphverify
 
     info = [("generated", now), ("sphverify", f"{sphverify.__version__}, commit {git_commit()}"),
-            ("reports folder", str(reports_dir.resolve())),
+            ("reports folder", display_path(reports_dir)),
             ("studies", "\n".join(f"{s.name} ({s.case}, {len(s.runs)} runs, {len(s.ok_runs())} ok)" for s in studies)
              or "none found under studies/"),
-            ("CI thresholds", threshold_summary(rows) if rows is not None else t_error),
-            ("operator consistency", str(found.consistency) if found.consistency else "not run"),
-            ("stability", str(found.stability) if found.stability else "not run"),
+            ("CI thresholds", "\n".join(f"{Path(str(p)).name}: {threshold_summary(rs)}" for p, rs in by_file.items())
+             if by_file else t_error),
+            ("operator consistency", display_path(found.consistency) if found.consistency else "not run"),
+            ("stability", display_path(found.stability) if found.stability else "not run"),
             ("benchmarks", ", ".join(p.name for p in found.bench) or "not run"),
-            ("work-precision", str(found.workprecision) if found.workprecision else "not run")]
+            ("work-precision", display_path(found.workprecision) if found.workprecision else "not run")]
 
     with _style(), atomic_path(pdf_path) as pdf_tmp:
         pdf = PdfPages(pdf_tmp, metadata={"Title": title, "Creator": "sphverify.report"})
         try:
             w = ReportWriter(pdf, title)
-            _section(w, "Verdicts", verdict_section, verdicts, strict=strict)
+            _section(w, "Verdicts", verdict_section, verdicts, strict=strict, progress=steps)
             w.heading("About this report", 1)
             w.table(Table(["item", "value"], [[k, v] for k, v in info], title=title))
             if not studies:
                 w.heading("Studies", 1)
                 w.note(f"no study folder under {reports_dir / 'studies'} (run `sphverify sweep studies/NAME.toml`).")
             for s in studies:
-                _section(w, f"Study {s.name} ({s.case or 'unknown case'})", study_section, s, strict=strict)
-            _section(w, "CI thresholds", thresholds_section, by_file, t_errors, strict=strict)
+                _section(w, f"Study {s.name} ({s.case or 'unknown case'})", study_section, s, strict=strict,
+                         progress=steps)
+            _section(w, "CI thresholds", thresholds_section, by_file, t_errors, strict=strict, progress=steps)
             if found.consistency:
-                _section(w, "Operator consistency", consistency_section, found.consistency, strict=strict)
+                _section(w, "Operator consistency", consistency_section, found.consistency, strict=strict,
+                         progress=steps)
             if found.stability:
-                _section(w, "Time-step stability", stability_section, found.stability, strict=strict)
+                _section(w, "Time-step stability", stability_section, found.stability, strict=strict,
+                         progress=steps)
             if found.bench:
-                _section(w, "Benchmarks", bench_section, found.bench, strict=strict)
+                _section(w, "Benchmarks", bench_section, found.bench, strict=strict, progress=steps)
             if found.workprecision:
-                _section(w, "Work-precision studies", workprecision_section, found.workprecision, strict=strict)
+                _section(w, "Work-precision studies", workprecision_section, found.workprecision, strict=strict,
+                         progress=steps)
             w.finish()
         finally:
             pdf.close()
+        add_bookmarks(pdf_tmp, w.outline)
 
     from sphverify.verdicts import verdict_counts
 
@@ -221,11 +273,12 @@ def cli_main(argv: list[str]) -> int:
                    help="a CI thresholds file; repeat for several (default: every reference_data/thresholds*.toml)")
     p.add_argument("--out-html", default=None, metavar="FILE", help="default: DIR/index.html")
     p.add_argument("--out-pdf", default=None, metavar="FILE", help="default: DIR/report.pdf")
+    p.add_argument("--quiet", action="store_true", help="no progress lines (one per section, with the time left)")
     args = p.parse_args(argv)
     if not Path(args.reports).is_dir():
         raise ConfigError(f"--reports: folder {args.reports!r} does not exist")
     html_path, pdf_path = build_report(args.reports, args.thresholds or DEFAULT_THRESHOLDS, args.out_html,
-                                       args.out_pdf)
+                                       args.out_pdf, progress=not args.quiet)
     print(json.dumps({"html": str(html_path), "pdf": str(pdf_path)}))
     return 0
 

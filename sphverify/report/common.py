@@ -175,7 +175,7 @@ def _positive(values) -> bool:
     return bool(np.any(np.isfinite(v) & (v > 0)))
 
 
-PDF_CELL_LINES = 4  # a PDF table cell wraps onto at most this many lines
+PDF_CELL_LINES = 4  # a PDF table cell of more lines than this makes its column wider, when there is room
 
 
 _WIDTH_CACHE: dict = {}
@@ -205,18 +205,21 @@ def _clip(text: str, n: int) -> str:
 
 def _fit_widths(natural, usable, minimum):
     """Column widths summing to at most ``usable``: narrow columns keep their natural width,
-    the wide ones share what is left equally (water-filling)."""
+    the wide ones share what is left in proportion to the square root of their natural width
+    (water-filling: a long note gets more room than a short label, not all of it)."""
     if sum(natural) <= usable:
         return list(natural)
     widths = [None] * len(natural)
     free = list(range(len(natural)))
     left = usable
     while free:
-        share = left / len(free)
-        fixed = [j for j in free if natural[j] <= share]
+        weight = {j: natural[j] ** 0.5 for j in free}
+        total = sum(weight.values())
+        share = {j: left * weight[j] / total for j in free}
+        fixed = [j for j in free if natural[j] <= share[j]]
         if not fixed:
             for j in free:
-                widths[j] = max(share, minimum)
+                widths[j] = max(share[j], minimum)
             break
         for j in fixed:
             widths[j] = natural[j]
@@ -226,7 +229,18 @@ def _fit_widths(natural, usable, minimum):
 
 
 def _wrap_cell(text: str, width: float, size: float, bold=False) -> list:
-    """``text`` wrapped to lines of at most ``width`` points (at most PDF_CELL_LINES lines)."""
+    """``text`` wrapped to lines of at most ``width`` points, at spaces (each of its own lines
+    separately); a word longer than the column is broken (a table cell never leaves its
+    column). Nothing is cut."""
+    if not text:
+        return [""]
+    out = []
+    for para in str(text).split("\n"):
+        out.extend(_wrap_line(para, width, size, bold))
+    return out
+
+
+def _wrap_line(text: str, width: float, size: float, bold=False) -> list:
     if not text:
         return [""]
     full = _text_width(text, size, bold)
@@ -237,7 +251,11 @@ def _wrap_cell(text: str, width: float, size: float, bold=False) -> list:
     while chars > 4 and any(_text_width(x, size, bold) > width for x in lines):
         chars -= 1
         lines = textwrap.wrap(text, chars, break_long_words=True, break_on_hyphens=False)
-    if len(lines) > PDF_CELL_LINES:
-        lines = lines[:PDF_CELL_LINES]
-        lines[-1] = _clip(lines[-1] + " \u2026", chars)
-    return lines
+    return lines  # every line: the report cuts no text (a tall row is a tall row)
+
+
+def longest_word_width(text: str, size: float, bold=False) -> float:
+    """Width in points of the longest word of ``text`` (a header column is at least this wide,
+    so that no header breaks inside a word)."""
+    words = str(text).split()
+    return max((_text_width(w, size, bold) for w in words), default=0.0)

@@ -182,13 +182,17 @@ def expected_order(study: StudyData, metric: str):
 def fit_settings(study: StudyData, metric: str) -> dict:
     """``convergence_table`` keywords for ``metric``: the study's own claim (its asymptotic range,
     tolerances and orders, ``sphverify.convergence.fit_options``) on its metric; the case's
-    expected order, over the detected range, on the others."""
+    expected order on the others, over the study's asymptotic range (else the detected range)."""
     from sphverify.convergence import fit_options
 
     if metric == study.settings.get("metric"):
         out = fit_options(study.settings)
     else:
-        out = {}
+        # the asymptotic range is the study's statement about its resolutions, so it holds for
+        # every metric: with detection instead, a metric whose finest point looks saturated was
+        # fitted on two points although the study declares all three asymptotic
+        fit_range = fit_options(study.settings)["fit_range"]
+        out = {"fit_range": fit_range} if fit_range else {}
     out["expected_order"] = expected_order(study, metric)
     return out
 

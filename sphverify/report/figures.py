@@ -10,8 +10,11 @@ import xarray as xr
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from .common import COLORS, MAX_SNAPSHOT_RUNS, PAGE, _json, _plain, _positive, axis_label, fmt, metric_label, new_figure, point_label
+from .common import MAX_SNAPSHOT_RUNS, PAGE, _json, _plain, _positive, axis_label, fmt, metric_label, new_figure, point_label
 from .data import RunInfo, StudyData, fit_settings
+from .style import (NEUTRAL, PRESSURE_CMAP, SPEED_CMAP, legend_outside, order_text, reference_slopes, series_style,
+                    unit_label)
+from .style import slope_triangle  # noqa: F401  (re-exported: sphverify.report.slope_triangle)
 
 
 def _case_units(study) -> dict:
@@ -21,31 +24,7 @@ def _case_units(study) -> dict:
 
 
 def _time_label(study):
-    unit = _case_units(study).get("time")
-    return f"time t ({unit})" if unit else "time t"
-
-
-def slope_triangle(ax, x, y, order, color="#444444"):
-    """A slope triangle of ``order`` below the data (log-log axes), labelled."""
-    x = np.asarray(x, float)
-    y = np.asarray(y, float)
-    ok = np.isfinite(x) & np.isfinite(y) & (x > 0) & (y > 0)
-    if ok.sum() < 1:
-        return None
-    x, y = x[ok], y[ok]
-    lo, hi = x.min(), x.max()
-    span = hi / lo if hi > lo else 2.0
-    x0 = lo * span**0.1
-    x1 = x0 * min(2.0, max(span**0.4, 1.25))
-    y1 = y.min() * 0.8  # the triangle's top just below the lowest point
-    y0 = y1 / (x1 / x0) ** order
-    ax.plot([x0, x1, x1, x0], [y0, y0, y1, y0], color=color, lw=1.0)
-    # keep the triangle and its labels inside the axes (not on the x-axis label)
-    bottom, top = ax.get_ylim()
-    ax.set_ylim(min(bottom, y0 * 0.6), top)
-    ax.text(x1 * 1.04, math.sqrt(y0 * y1), f"{order:g}", color=color, fontsize=8, va="center", ha="left")
-    ax.text(math.sqrt(x0 * x1), y0 * 0.88, "1", color=color, fontsize=8, va="top", ha="center")
-    return Line2D([], [], color=color, lw=1.0, label=f"expected order {order:g}")
+    return unit_label("time t", _case_units(study).get("time"))
 
 
 def convergence_figure(study: StudyData, c: xr.Dataset, metrics: list, against: str):
@@ -69,7 +48,8 @@ def convergence_figure(study: StudyData, c: xr.Dataset, metrics: list, against: 
         handles = []
         for i, path in enumerate(paths):
             a, v = path_points(c, metric, against, path)
-            color = COLORS[i % len(COLORS)]
+            style = series_style(path.name)
+            color = style["color"]
             x = spacing(against, a)
             ok = np.isfinite(v) & (v > 0)
             if not ok.any():
@@ -79,19 +59,21 @@ def convergence_figure(study: StudyData, c: xr.Dataset, metrics: list, against: 
             row = match.iloc[0] if len(match) else None
             used_values = set(row["used"]) if row is not None else set()
             used = np.array([_plain(val) in used_values or float(val) in used_values for val in a])
-            ax.plot(x[order_idx][ok[order_idx]], v[order_idx][ok[order_idx]], "-", color=color, lw=0.8, alpha=0.6)
-            ax.plot(x[ok & used], v[ok & used], "o", color=color)
-            ax.plot(x[ok & ~used], v[ok & ~used], "o", mfc="white", color=color)
+            mk = style["marker"]
+            ax.plot(x[order_idx][ok[order_idx]], v[order_idx][ok[order_idx]], ls=style["ls"], color=color, lw=0.8,
+                    alpha=0.6)
+            ax.plot(x[ok & used], v[ok & used], mk, color=color, ls="none")
+            ax.plot(x[ok & ~used], v[ok & ~used], mk, mfc="white", color=color, ls="none")
             text = path.name
-            if row is not None and math.isfinite(row["order"]):
-                text += f": p = {row['order']:.2f}"
-                text += f" ({row['verdict']})"
+            if row is not None:
+                n_used = int(row["n_used"])
+                text += ": " + order_text(row["order"], n_used, row["verdict"] if n_used >= 3 else "")
                 xs = np.sort(x[ok & used])
-                if xs.size >= 2:
+                if n_used >= 3 and math.isfinite(row["order"]) and xs.size >= 2:
                     ax.plot(xs, row["constant"] * xs ** row["order"], "--", color=color, lw=1.0)
-                if row["saturated"] and math.isfinite(row["floor"]):
+                if n_used >= 3 and row["saturated"] and math.isfinite(row["floor"]):
                     text += f", floor {row['floor']:.2g}"
-            handles.append(Line2D([], [], color=color, marker="o", lw=1.0, label=text))
+            handles.append(Line2D([], [], color=color, marker=mk, ls=style["ls"], lw=1.0, label=text))
             all_x.extend(x[ok])
             all_y.extend(v[ok])
         if not handles:
@@ -104,14 +86,16 @@ def convergence_figure(study: StudyData, c: xr.Dataset, metrics: list, against: 
             tri = slope_triangle(ax, all_x, all_y, expected)
             if tri is not None:
                 handles.append(tri)
+        else:  # no expected order: reference slopes to read the observed one against
+            handles.extend(reference_slopes(ax, all_x, all_y, (1, 2)))
         handles.append(Line2D([], [], color="gray", marker="o", mfc="white", ls="none", label="not in the fit"))
-        ax.legend(handles=handles, loc="best")
+        legend_outside(ax, handles=handles)
         ax.set_title(metric_label(metric))
         ax.set_ylabel(metric_label(metric))
         _data_ticks(ax, all_x, against)
         tidy_log_axes(ax)
         if against == "resolution":
-            ax.set_xlabel(f"particle spacing dx = 1/resolution ({_plain_unit(study)})")
+            ax.set_xlabel(unit_label("particle spacing dx = 1/resolution", _plain_unit(study)))
         else:
             ax.set_xlabel(axis_label(against))
     return fig, tables
@@ -189,37 +173,57 @@ def _same(a, b):
 
 def energy_figure(study: StudyData, run: RunInfo, ds: xr.Dataset):
     """Energy budget of one run: each term's change and the balance residual against time."""
-    fig = new_figure(f"{study.name}: energy budget", f"representative run: {point_label(run.point)} (status {run.status})")
+    t = ds["time"].values
+    terms_present = [ds[n].values for n in ("kinetic_energy", "potential_energy", "internal_energy") if n in ds]
+    aliased = _undersampled(t, terms_present)
+    fig = new_figure(f"{study.name}: energy budget", f"representative run: {point_label(run.point)} (status {run.status})"
+                     + (f"\n{aliased}" if aliased else ""))
     ax1 = fig.add_subplot(1, 2, 1)
     ax2 = fig.add_subplot(1, 2, 2)
-    t = ds["time"].values
     terms = (("kinetic_energy", r"$E_k - E_k(0)$"), ("potential_energy", r"$E_p - E_p(0)$"),
              ("internal_energy", r"$E_c - E_c(0)$"), ("viscous_dissipated_energy", r"$E_v$ (viscous, dissipated)"),
              ("diffusion_dissipated_energy", r"$E_d$ (density diffusion, dissipated)"))
-    for i, (name, label) in enumerate(terms):
+    marker = "." if t.size <= 120 else None  # the samples visible: a coarse sampling is not hidden
+    for name, label in terms:
         if name in ds:
             v = ds[name].values
-            ax1.plot(t, v - v[0], label=label, color=COLORS[i], marker="." if t.size < 30 else None)
+            st = series_style(name)
+            ax1.plot(t, v - v[0], label=label, color=st["color"], ls=st["ls"], marker=marker, ms=3)
     ax1.axhline(0, color="k", lw=0.6)
     ax1.set_xlabel(_time_label(study))
-    unit = _case_units(study).get("energy")
-    ax1.set_ylabel("energy change since t = 0" + (f" ({unit} per unit depth)" if unit else ""))
+    unit = _case_units(study).get("energy")  # already "... per unit depth" in 2D
+    ax1.set_ylabel(unit_label("energy change since t = 0", unit))
     ax1.set_title("energy terms")
-    ax1.legend(loc="best")
+    legend_outside(ax1)
     if "energy_balance_residual" in ds:
         r = ds["energy_balance_residual"].values
-        ax2.plot(t, r, color="k", marker="." if t.size < 30 else None, label="residual")
+        ax2.plot(t, r, color=NEUTRAL, marker=marker, ms=3, label="residual")
         scale = float(ds["kinetic_energy"].values[0]) if "kinetic_energy" in ds else 0.0
         title = "energy balance residual"
         if scale > 0 and np.isfinite(r).any():
             title += f"\nmax |residual| / E_k(0) = {np.nanmax(np.abs(r)) / scale:.3g}"
         ax2.set_title(title)
-        ax2.set_ylabel(r"$E_k + E_p + E_c + E_v + E_d$ minus its initial value")
+        ax2.set_ylabel(unit_label(r"$E_k + E_p + E_c + E_v + E_d$ minus its initial value", unit))
         ax2.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
     else:
         ax2.text(0.5, 0.5, "no energy_balance_residual", transform=ax2.transAxes, ha="center")
     ax2.set_xlabel(_time_label(study))
     return fig
+
+
+def _undersampled(t, series) -> str:
+    """A note when a series oscillates faster than the outputs resolve it: more than one
+    extremum per three samples (a period shorter than about six outputs draws a sawtooth)."""
+    n = len(t)
+    for v in series:
+        v = np.asarray(v, float)
+        d = np.diff(v)
+        d = d[np.isfinite(d) & (d != 0)]
+        if n >= 8 and d.size and np.sum(np.diff(np.sign(d)) != 0) > n / 3:
+            dt = (t[-1] - t[0]) / max(n - 1, 1)
+            return (f"(outputs every {dt:.3g}: an oscillation faster than ~6 outputs per period is "
+                    "undersampled; raise n_outputs)")
+    return ""
 
 
 def _runs_with_series(study: StudyData):
@@ -241,7 +245,8 @@ def _run_styles(study, runs):
     for run, _ in runs:
         key = json.dumps({k: v for k, v in run.point.items() if k != "resolution"}, sort_keys=True, default=str)
         groups.setdefault(key, []).append(run.point.get("resolution", 0))
-    hues = {key: COLORS[i % len(COLORS)] for i, key in enumerate(groups)}
+    hues = {key: series_style(", ".join(f"{k} = {v}" for k, v in json.loads(key).items()) or "runs")["color"]
+            for key in groups}
     out = []
     for run, _ in runs:
         key = json.dumps({k: v for k, v in run.point.items() if k != "resolution"}, sort_keys=True, default=str)
@@ -269,7 +274,7 @@ def case_figures(study: StudyData) -> list[Figure]:
 
 
 def _legend(ax, n_lines):
-    ax.legend(loc="best", fontsize=7.5 if n_lines > 6 else 8, ncol=2 if n_lines > 8 else 1)
+    legend_outside(ax, fontsize=7.5 if n_lines > 6 else 8, ncol=2 if n_lines > 16 else 1)
 
 
 def _generic_case_figure(study, runs):
@@ -278,43 +283,63 @@ def _generic_case_figure(study, runs):
     for (run, ds), color in zip(runs, _run_styles(study, runs)):
         if "max_speed" in ds:
             ax.plot(ds["time"].values, ds["max_speed"].values, color=color, label=_legend_label(study, run))
-    ax.set_xlabel("time t")
-    ax.set_ylabel("max |u|")
+    ax.set_xlabel(_time_label(study))
+    ax.set_ylabel(unit_label("max |u|", _case_units(study).get("speed")))
     _legend(ax, len(runs))
     return fig
 
 
 def work_precision_figure(study: StudyData, c: xr.Dataset, metric: str):
-    """Error against cost (time-loop wall time; particle-steps) with the Pareto front."""
+    """Error against cost (time-loop wall time; particle-steps) with the Pareto front. A cost
+    that is the same for every run (one x value) gets no panel: the subtitle says so. Each group
+    keeps its colour on both panels (``series_style``)."""
     from sphverify.convergence import work_precision
 
     costs = [(k, lab) for k, lab in (("run_time_s", "run time of the time loop (s)"),
                                      ("particle_steps", "work: particles x time steps")) if k in c]
     if not costs:
         return None, None
-    fig = new_figure(f"{study.name}: work-precision", f"{metric_label(metric)}; circled: Pareto front "
-                     "(no run both cheaper and more accurate)")
-    tables = []
-    others = [a for a in study.axes if a not in ("resolution",)]
-    for k, (cost, label) in enumerate(costs):
-        ax = fig.add_subplot(1, len(costs), k + 1)
+    tables, panels, flat = [], [], []
+    for cost, label in costs:
         wp = work_precision(c, metric, cost=cost)
         tables.append((cost, wp))
+        values = np.asarray(wp["cost"], float) if not wp.empty else np.array([])
+        values = values[np.isfinite(values)]
+        if values.size and np.allclose(values, values[0], rtol=1e-9):
+            flat.append(f"{label.split(' (')[0]} is {fmt(values[0])} for every run")
+        else:
+            panels.append((cost, label, wp))
+    if not panels:
+        return None, tables
+    fig = new_figure(f"{study.name}: work-precision", f"{metric_label(metric)}; circled: Pareto front "
+                     "(no run both cheaper and more accurate)" + (f"\n{'; '.join(flat)}: no panel" if flat else ""))
+    others = [a for a in study.axes if a not in ("resolution",)]
+    for k, (cost, label, wp) in enumerate(panels):
+        ax = fig.add_subplot(1, len(panels), k + 1)
         if wp.empty:
             ax.text(0.5, 0.5, "no ok run", transform=ax.transAxes, ha="center")
             continue
         keys = [tuple(_plain(v) for v in row) for row in wp[others].itertuples(index=False)] if others else [()] * len(wp)
-        groups = list(dict.fromkeys(keys))
-        for i, g in enumerate(groups):
+        groups = sorted(dict.fromkeys(keys), key=str)  # the same order on every panel
+        handles = []
+        for g in groups:
             sel = np.array([kk == g for kk in keys])
-            ax.plot(wp["cost"][sel], wp["error"][sel], "o", color=COLORS[i % len(COLORS)],
-                    label=point_label(dict(zip(others, g))) if others else "runs")
+            name = point_label(dict(zip(others, g))) if others else "runs"
+            st = series_style(name)
+            ax.plot(wp["cost"][sel], wp["error"][sel], st["marker"], color=st["color"], ls="none")
+            handles.append(Line2D([], [], color=st["color"], marker=st["marker"], ls="none", label=name))
         front = wp[wp["pareto"]].sort_values("cost")
-        ax.plot(front["cost"], front["error"], "-", color="k", lw=1.0, drawstyle="steps-post", label="Pareto front")
-        ax.plot(front["cost"], front["error"], "o", mfc="none", mec="k", ms=10, mew=1.2)
+        if len(front) >= 2:
+            ax.plot(front["cost"], front["error"], "-", color=NEUTRAL, lw=1.0, drawstyle="steps-post")
+            handles.append(Line2D([], [], color=NEUTRAL, lw=1.0, marker="o", mfc="none", ms=9,
+                                  label="Pareto front"))
+        else:
+            handles.append(Line2D([], [], color=NEUTRAL, ls="none", marker="o", mfc="none", ms=9,
+                                  label="Pareto front: one run"))
+        ax.plot(front["cost"], front["error"], "o", mfc="none", mec=NEUTRAL, ms=10, mew=1.2)
         if "resolution" in wp:
             for x, y, r in zip(wp["cost"], wp["error"], wp["resolution"]):
-                ax.annotate(fmt(r), (x, y), textcoords="offset points", xytext=(5, 4), fontsize=7, color="#444444")
+                ax.annotate(fmt(r), (x, y), textcoords="offset points", xytext=(5, 4), fontsize=7, color=NEUTRAL)
         if _positive(wp["cost"]):
             ax.set_xscale("log")
         if _positive(wp["error"]):
@@ -323,7 +348,7 @@ def work_precision_figure(study: StudyData, c: xr.Dataset, metric: str):
         ax.set_xlabel(label)
         ax.set_ylabel(metric_label(metric))
         ax.set_title(f"error against {label.split(' (')[0]}" + (" (labels: resolution)" if "resolution" in wp else ""))
-        ax.legend(loc="best")
+        legend_outside(ax, handles=handles)
     return fig, tables
 
 
@@ -365,7 +390,7 @@ def _snapshot_times(ds, picks):
     return [math.nan] * len(picks)
 
 
-def snapshot_figure(study: StudyData, label: str, path: Path):
+def snapshot_figure(study: StudyData, label: str, path: Path, alike: tuple = (), alike_diff: float = 0.0):
     """Particles at the first, middle and last snapshot, coloured by pressure (top row) and by
     speed |u| (bottom row, when the snapshot has velocities); free-surface particles ringed."""
     with xr.open_dataset(path) as ds:
@@ -380,15 +405,18 @@ def snapshot_figure(study: StudyData, label: str, path: Path):
     fields = []
     if "pressure" in sub:
         unit = _case_units(study).get("pressure")
-        fields.append((sub["pressure"].values, "pressure p" + (f" ({unit})" if unit else ""), "viridis"))
+        fields.append((sub["pressure"].values, unit_label("pressure p", unit), PRESSURE_CMAP))
     if "u" in sub and "v" in sub:
         unit = _case_units(study).get("speed")
-        fields.append((np.hypot(sub["u"].values, sub["v"].values), "speed |u|" + (f" ({unit})" if unit else ""),
-                       "magma"))
+        fields.append((np.hypot(sub["u"].values, sub["v"].values), unit_label("speed |u|", unit), SPEED_CMAP))
     if not fields:
         fields.append((None, "", None))
     has_fs = "free_surface" in sub and bool(np.any(sub["free_surface"].values))
-    fig = new_figure(f"{study.name}: particles", label + ("; black rings: free-surface particles" if has_fs else ""))
+    subtitle = label + ("; black rings: free-surface particles" if has_fs else "")
+    if alike:
+        subtitle += (f"\nalike (last snapshot within {100 * alike_diff:.2g} % of this pressure range and particle "
+                     f"positions), not drawn again: {'; '.join(alike)}")
+    fig = new_figure(f"{study.name}: particles", subtitle)
     x_all, y_all = sub["x"].values, sub["y"].values
     xlo, xhi = np.nanmin(x_all), np.nanmax(x_all)
     ylo, yhi = np.nanmin(y_all), np.nanmax(y_all)
@@ -416,7 +444,7 @@ def snapshot_figure(study: StudyData, label: str, path: Path):
             if values is not None:
                 sc = ax.scatter(xs, ys, c=values[k], s=size, linewidths=0, **kw)
             else:
-                ax.scatter(xs, ys, s=size, linewidths=0, color=COLORS[0])
+                ax.scatter(xs, ys, s=size, linewidths=0, color=NEUTRAL)
             if has_fs:
                 fs = sub["free_surface"].values[k].astype(bool)
                 ax.scatter(xs[fs], ys[fs], s=size * 1.5, facecolors="none", edgecolors="k", linewidths=0.3)
@@ -427,8 +455,48 @@ def snapshot_figure(study: StudyData, label: str, path: Path):
             t = times[k]
             ax.set_title((f"t = {t:.3g}" if math.isfinite(t) else f"snapshot {picks[k]}")
                          + (f": {clabel.split(' (')[0]}" if clabel else ""), fontsize=9.5)
-            ax.set_xlabel(f"x ({unit})" if unit else "x")
-            ax.set_ylabel(f"y ({unit})" if unit else "y")
+            ax.set_xlabel(unit_label("x", unit))
+            ax.set_ylabel(unit_label("y", unit))
         if sc is not None:
             fig.colorbar(sc, ax=axes, shrink=0.85, label=clabel)
     return fig
+
+
+def snapshot_fields(path: Path):
+    """(x, y, pressure) of the last snapshot of a run file (None when it has none)."""
+    with xr.open_dataset(path) as ds:
+        if ds.sizes.get("snapshot", 0) == 0 or "pressure" not in ds:
+            return None
+        last = ds.isel(snapshot=-1)
+        return last["x"].values, last["y"].values, last["pressure"].values
+
+
+SNAPSHOT_ALIKE = 0.02  # runs whose last pressure fields differ by < 2 % of its range share one page
+
+
+def group_alike_snapshots(sources: list) -> list[tuple[str, Path, list[str], float]]:
+    """``(label, file, alike labels, largest difference)`` per page: a run whose particles sit
+    where the shown one's do and whose last pressure field differs from it by less than
+    ``SNAPSHOT_ALIKE`` of the shown field's range (max norm) is named on that page, not drawn
+    again (the pages would look the same)."""
+    pages = []
+    for label, path in sources:
+        fields = snapshot_fields(path)
+        placed = False
+        for page in pages:
+            ref = page[4]
+            if fields is None or ref is None or fields[2].shape != ref[2].shape:
+                continue
+            span = float(np.nanmax(ref[2]) - np.nanmin(ref[2])) or 1.0
+            extent = max(float(np.nanmax(ref[0]) - np.nanmin(ref[0])), float(np.nanmax(ref[1]) - np.nanmin(ref[1])),
+                         1e-12)
+            diff = max(float(np.nanmax(np.abs(fields[2] - ref[2]))) / span,
+                       max(float(np.nanmax(np.abs(fields[k] - ref[k]))) for k in range(2)) / extent)
+            if diff < SNAPSHOT_ALIKE:
+                page[2].append(label)
+                page[3] = max(page[3], diff)
+                placed = True
+                break
+        if not placed:
+            pages.append([label, path, [], 0.0, fields])
+    return [(p[0], p[1], p[2], p[3]) for p in pages]

@@ -13,7 +13,72 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
 
-from .common import HTML_DPI, MARGIN, PAGE, PDF_CELL_LINES, _clip, _fit_widths, _suptitle, _text_width, _wrap_cell, fmt, new_figure
+from .common import (HTML_DPI, MARGIN, PAGE, _fit_widths, _suptitle, _text_width, _wrap_cell, fmt, longest_word_width,
+                     new_figure)
+
+
+def _header_words_fit(widths: list, minimum: list) -> list:
+    """``widths`` with every column at least ``minimum`` wide (the header's longest word), the
+    points it takes removed from the columns with the most to spare (the total unchanged)."""
+    widths = list(widths)
+    need = sum(max(m - w, 0.0) for w, m in zip(widths, minimum))
+    if need <= 0:
+        return widths
+    for j, m in enumerate(minimum):
+        widths[j] = max(widths[j], m)
+    for _ in range(len(widths)):
+        spare = [(widths[j] - minimum[j], j) for j in range(len(widths)) if widths[j] > minimum[j]]
+        if need <= 1e-9 or not spare:
+            break
+        total = sum(s for s, _ in spare)
+        take = min(need, total)
+        for s, j in spare:
+            widths[j] -= take * s / total
+        need -= take
+    return widths
+
+
+_PATH_PREFIXES: list = []  # (absolute prefix, what the report shows instead), longest first
+
+
+def set_path_display(reports_dir) -> None:
+    """Show paths relative: the reports folder's files relative to it, the shipped reference
+    data as ``reference_data/``, the checkout and the working folder's files relative, the home
+    folder as ``~`` (``display_text``)."""
+    import os
+
+    from sphverify.references import reference_data_dir
+
+    pairs = [(Path(reports_dir).resolve(), Path(reports_dir).name or "reports")]
+    ref = reference_data_dir()
+    if ref is not None:
+        pairs.append((Path(ref).resolve(), "reference_data"))
+    pairs.append((Path(__file__).resolve().parents[2], "."))
+    pairs.append((Path.cwd().resolve(), "."))
+    home = os.path.expanduser("~")
+    if home and home != "/":
+        pairs.append((Path(home).resolve(), "~"))
+    _PATH_PREFIXES.clear()
+    seen = set()
+    for prefix, shown in sorted(pairs, key=lambda p: -len(str(p[0]))):
+        if str(prefix) not in seen and str(prefix) != "/":
+            seen.add(str(prefix))
+            _PATH_PREFIXES.append((str(prefix), shown))
+
+
+def display_text(text: str) -> str:
+    """``text`` with every absolute path under a known folder shown relative (``set_path_display``)."""
+    text = str(text)
+    for prefix, shown in _PATH_PREFIXES:
+        if prefix in text:
+            text = re.sub(re.escape(prefix) + r"(?=/|$)/?", "" if shown == "." else shown + "/", text)
+    return text
+
+
+def display_path(path) -> str:
+    """A path as the report shows it (relative, ``display_text``)."""
+    shown = display_text(str(Path(path).resolve())).rstrip("/")
+    return shown or str(path)
 
 
 @dataclass
@@ -23,7 +88,7 @@ class Table:
     title: str = ""
     note: str = ""
     row_status: list | None = None  # per row: "pass", "fail", "warn" or ""
-    max_chars_pdf: int = 48  # PDF cells keep max_chars_pdf * PDF_CELL_LINES characters (the HTML all)
+    max_chars_pdf: int = 48  # unused: PDF cells are wrapped in full, as in the HTML (kept for callers)
 
 
 class ReportWriter:
@@ -35,6 +100,7 @@ class ReportWriter:
         self.title = title
         self.html: list[str] = []
         self.toc: list[tuple[int, str, str]] = []
+        self.outline: list[tuple[int, str, int]] = []  # (level, title, 0-based PDF page): the bookmarks
         self.page_number = 0
         self.section = ""
         self._page = None
@@ -82,6 +148,7 @@ class ReportWriter:
 
     # --- blocks
     def heading(self, text: str, level: int = 1):
+        text = display_text(text)
         anchor = self._unique_id(text)
         self.toc.append((level, text, anchor))
         tag = f"h{level + 1}"
@@ -90,16 +157,19 @@ class ReportWriter:
             self._finish_text_page()  # the previous page's footer names the previous section
             self.section = text
             self._new_text_page()  # every top-level section starts on a new page
+            self.outline.append((level, text, self.page_number))
             self._text_line(text, 16, weight="bold")
             self._y += 0.05
         else:
             self._room(0.7)  # no heading alone at the bottom of a page
+            self.outline.append((level, text, self.page_number))
             self._y += 0.08
             self._text_line(text, 12, weight="bold")
 
     def paragraph(self, text: str, mono=False, size=8.5):
         if not text:
             return
+        text = display_text(text)
         if mono:
             self.html.append(f"<pre>{html.escape(text)}</pre>")
         else:
@@ -114,6 +184,7 @@ class ReportWriter:
         self._y += 0.06
 
     def note(self, text: str):
+        text = display_text(text)
         self.html.append(f'<p class="note">{html.escape(text)}</p>')
         self._text_line_wrapped(text, 8, style="italic", color="#555555")
 
@@ -166,22 +237,23 @@ class ReportWriter:
         for i, row in enumerate(t.rows):
             cls = (t.row_status[i] if t.row_status else "") or ""
             out.append(f'<tr class="{cls}">' if cls else "<tr>")
-            out.append("".join(f"<td>{html.escape(fmt(c))}</td>" for c in row) + "</tr>")
+            out.append("".join(f"<td>{html.escape(display_text(fmt(c)))}</td>" for c in row) + "</tr>")
         out.append("</tbody></table></div>")
         if t.note:
-            out.append(f'<p class="note">{html.escape(t.note)}</p>')
+            out.append(f'<p class="note">{html.escape(display_text(t.note))}</p>')
         self.html.append("".join(out))
 
     def _pdf_table(self, t: Table):
-        """A table drawn with figure text: measured column widths, long cells wrapped (at most
-        PDF_CELL_LINES lines, the rest elided), rows split across pages with the header repeated."""
+        """A table drawn with figure text: measured column widths (a header's longest word fits
+        its column), long cells wrapped in full (nothing elided), rows split across pages with
+        the header repeated."""
         from matplotlib.patches import Rectangle
 
         size = 7.5 if len(t.columns) <= 8 else 7.0
         usable = (PAGE[0] - 2 * MARGIN) * 72  # points
         pad = 4.0
         header = [str(c) for c in t.columns]
-        cells = [[_clip(fmt(c), t.max_chars_pdf * PDF_CELL_LINES) for c in row] for row in t.rows]
+        cells = [[display_text(fmt(c)) for c in row] for row in t.rows]
         def natural_widths(size):
             return [max([_text_width(header[j], size, True)] + [_text_width(r[j], size) for r in cells]) + 2 * pad + 1
                     for j in range(len(header))]
@@ -191,6 +263,7 @@ class ReportWriter:
             size = 6.5
             natural = natural_widths(size)
         widths = _fit_widths(natural, usable, minimum=min(40.0, usable / max(len(header), 1)))
+        widths = _header_words_fit(widths, [longest_word_width(h, size, True) + 2 * pad + 1 for h in header])
         wrap = lambda text, j, bold=False: _wrap_cell(text, widths[j] - 2 * pad, size, bold)  # noqa: E731
         head_lines = [wrap(h, j, True) for j, h in enumerate(header)]
         body = [[wrap(c, j) for j, c in enumerate(r)] for r in cells]
@@ -221,15 +294,23 @@ class ReportWriter:
             self._text_line(t.title, 9, weight="bold")
         self._room(head_h + row_height(body[0]) if body else head_h)
         draw_row(head_lines, head_h, bold=True, color="#e8e8e8")
+        bottom = PAGE[1] - MARGIN - 0.15
         for lines, st in zip(body, status):
             h = row_height(lines)
-            if self._y + h > PAGE[1] - MARGIN - 0.15:
+            if self._y + h > bottom:
                 self._new_text_page()
                 draw_row(head_lines, head_h, bold=True, color="#e8e8e8")
-            draw_row(lines, h, color=colors.get(st, "white"))
+            while self._y + row_height(lines) > bottom:  # a row taller than a page continues on the next
+                fit = max(1, int((bottom - self._y - 2.2 / 72) / line_h))
+                draw_row([cell[:fit] for cell in lines], row_height([cell[:fit] for cell in lines]),
+                         color=colors.get(st, "white"))
+                lines = [cell[fit:] for cell in lines]
+                self._new_text_page()
+                draw_row(head_lines, head_h, bold=True, color="#e8e8e8")
+            draw_row(lines, row_height(lines), color=colors.get(st, "white"))
         self._y += 0.06
         if t.note:
-            self._text_line_wrapped(t.note, 7.5, style="italic", color="#555555")
+            self._text_line_wrapped(display_text(t.note), 7.5, style="italic", color="#555555")
         self._y += 0.08
 
     # --- HTML document

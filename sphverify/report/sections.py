@@ -7,11 +7,12 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from .common import COLORS, _plain, _style, axis_label, fmt, new_figure
+from .common import _plain, _style, axis_label, fmt, new_figure
 from .layout import ReportWriter, Table
 from .budget import error_budget_table
 from .data import StudyData, against_axis, convergence_metrics, representative_run, with_derived
-from .figures import _data_ticks, case_figures, convergence_figure, energy_figure, snapshot_figure, snapshot_sources, tidy_log_axes, work_precision_figure
+from .figures import (_data_ticks, case_figures, convergence_figure, energy_figure, group_alike_snapshots,
+                      snapshot_figure, snapshot_sources, tidy_log_axes, work_precision_figure)
 
 
 def setup_table(study: StudyData) -> Table:
@@ -154,11 +155,12 @@ def study_section(w: ReportWriter, study: StudyData):
     w.table(run_table(study))
     sources = snapshot_sources(study)
     if sources:
-        for label, path in sources:
+        for label, path, alike, diff in group_alike_snapshots(sources):
             with _style():
-                fig = snapshot_figure(study, label, path)
+                fig = snapshot_figure(study, label, path, tuple(alike), diff)
             if fig is not None:
-                w.figure(fig, f"Particles of {label} ({path.name}).")
+                w.figure(fig, f"Particles of {label} ({path.name})" + (f"; alike: {'; '.join(alike)}" if alike else "")
+                         + ".")
     else:
         w.note("No particle snapshots recorded (run with --snapshots N to add particle plots).")
 
@@ -348,6 +350,11 @@ def consistency_figure(ds):
     regions = [str(r) for r in ds["region"].values] if "region" in err.dims else [None]
     hmax = float(ds["hdx"].max())
     fig = new_figure("Operator consistency: error against h", f"h/dx = {hmax:g}; per operator the first field it applies to")
+    from matplotlib.lines import Line2D
+
+    from .style import legend_outside, reference_slopes, series_style
+
+    handles = {}
     for k, region in enumerate(regions):
         ax = fig.add_subplot(1, len(regions), k + 1)
         prefs = dict(CONSISTENCY_PREFS)
@@ -358,21 +365,31 @@ def consistency_figure(ds):
         da, chosen = _prefer(err.sel(hdx=hmax), ("operator", "field", "resolution"), prefs)
         h = hmax / da["resolution"].values.astype(float)
         n = 0
+        xs, ys = [], []
         for op in da["operator"].values:
             fields = da["field"].values if "field" in da.dims else [None]
             for fname in fields:
                 v = da.sel(operator=op, **({"field": fname} if fname is not None else {})).values
                 if np.isfinite(v).sum() >= 2 and (v[np.isfinite(v)] > 0).all():
-                    ax.loglog(h, v, "o-", color=COLORS[n % len(COLORS)], ms=3.5,
-                              label=f"{op}" + (f" ({fname})" if fname is not None else ""))
+                    label = f"{op}" + (f" ({fname})" if fname is not None else "")
+                    st = series_style(f"operator {op}")  # one style per operator on every panel
+                    ax.loglog(h, v, color=st["color"], ls=st["ls"], marker=st["marker"], ms=3.5)
+                    handles.setdefault(label, Line2D([], [], color=st["color"], ls=st["ls"], marker=st["marker"],
+                                                     ms=3.5, label=label))
+                    xs.extend(h[np.isfinite(v)])
+                    ys.extend(v[np.isfinite(v)])
                     n += 1
                     break
         if n:
-            ax.legend(loc="best", fontsize=7, ncol=2 if n > 6 else 1)
+            slopes = reference_slopes(ax, xs, ys, (1, 2))
+            for hd in slopes:
+                handles.setdefault(hd.get_label(), hd)
             tidy_log_axes(ax)
         ax.set_xlabel("smoothing length h (unit length)")
         ax.set_ylabel("operator error (field units)")
         ax.set_title(", ".join(f"{v}" for v in chosen.values()))
+        if k == len(regions) - 1 and handles:  # one legend for the panels, outside the data
+            legend_outside(ax, handles=list(handles.values()), fontsize=7)
     return fig
 
 
@@ -435,20 +452,22 @@ def bench_section(w: ReportWriter, files: list[Path]):
                                                                      ("case", "scheme", "viscosity", "integrator") if k in ds.attrs))
                 for k, (var, label) in enumerate((("particle_steps_per_s", "particle-steps per second"),
                                                   ("ns_per_pair", "ns per neighbour pair (one RHS)"))):
+                    from .style import legend_outside, series_style
+
                     ax = fig.add_subplot(1, 2, k + 1)
-                    i = 0
                     for hdx in ds.hdx.values:
                         for nt in ds.threads.values:
                             y = ds[var].sel(hdx=hdx, threads=nt)
-                            ax.plot(ds.resolution.values, y.values, "o-", color=COLORS[i % len(COLORS)],
-                                    label=f"h/dx {fmt(_plain(hdx))}, {fmt(_plain(nt))} thread(s)")
-                            i += 1
+                            label = f"h/dx {fmt(_plain(hdx))}, {fmt(_plain(nt))} thread(s)"
+                            st = series_style(label)
+                            ax.plot(ds.resolution.values, y.values, color=st["color"], ls=st["ls"],
+                                    marker=st["marker"], label=label)
                     ax.set_xscale("log")
                     _data_ticks(ax, ds.resolution.values, "")
                     ax.set_xlabel("resolution (particles per unit length)")
                     ax.set_ylabel(label)
                     ax.set_title(label)
-                    ax.legend(loc="best")
+                    legend_outside(ax)
             w.figure(fig)
         else:
             w.table(dataset_summary(ds, "Dataset contents"))
