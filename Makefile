@@ -19,7 +19,7 @@ CONSISTENCY := reports/consistency/consistency.nc
 
 LONG_STUDIES := long_hydrostatic long_standing_wave long_drop
 
-.PHONY: install test lint install-check verify study report bench long clean $(STUDIES:%=studies/%)
+.PHONY: install test lint install-check verify study report bench long clean next-steps $(STUDIES:%=studies/%)
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -34,6 +34,7 @@ test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q
 	$(MAKE) install-check
+	@$(MAKE) --no-print-directory next-steps
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
@@ -67,6 +68,15 @@ verify: $(STAMP)
 study: $(STUDY_DATA) $(CONSISTENCY)
 	$(MAKE) report
 
+## next-steps: where the report is and how to run the command (printed at the end of study and test)
+next-steps:
+	@echo ""
+	@echo "report: $(CURDIR)/reports/index.html and $(CURDIR)/reports/report.pdf"
+	@echo "the sphverify command is in the project's virtual environment: either"
+	@echo "    . .venv/bin/activate      (then: sphverify --help)"
+	@echo "or call it by its path:"
+	@echo "    .venv/bin/sphverify --help"
+
 # one study: `make studies/taylor_green`; a sweep reruns only runs that are missing, failed or
 # whose configuration changed, so editing a study file reruns just what changed
 $(STUDIES:%=studies/%): studies/%: reports/studies/%/combined.nc
@@ -83,6 +93,7 @@ long: $(LONG_STUDIES:%=reports/studies/%/combined.nc)
 ## report: reports/index.html (self-contained) and reports/report.pdf from the datasets present
 report: $(STAMP)
 	$(SPHV) report
+	@$(MAKE) --no-print-directory next-steps
 
 ## bench: performance benchmarks (the goals table: neighbour share, diffusion ratio, thread ratios
 ## quiet and contended, cold start; the equal-error comparison against PySPH, installed on first

@@ -245,6 +245,12 @@ def cmd_run(argv):
     print(json.dumps({"out": args.out, "status": ds.attrs["status"], "n_particles": ds.attrs["n_particles"],
                       "n_steps": ds.attrs["n_steps"], "wall_time_s": round(ds.attrs["wall_time_s"], 3),
                       **summary, **{f"final_{k}": v for k, v in last.items()}}))
+    fitted = [k for k in summary if any(w in k for w in ("rate", "frequency", "period")) and not k.endswith("_exact")]
+    n_times = ds.sizes.get("time", 0)
+    if fitted and n_times < MIN_FIT_OUTPUTS:  # a fit through 2-3 points measures the start-up, not the rate
+        print(f"sphverify: warning: {', '.join(fitted)} fitted from {n_times} output times; at least "
+              f"{MIN_FIT_OUTPUTS} are needed for a measurement (use --n-outputs {MIN_FIT_OUTPUTS} or more)",
+              file=sys.stderr)
     if ds.attrs["status"] == "nan-metric":
         print(f"sphverify: run finished but metric(s) {', '.join(bad)} are NaN or infinite (status nan-metric; "
               f"the series is in {args.out})", file=sys.stderr)
@@ -309,6 +315,11 @@ def _argparse_command(module):
 
 # --------------------------------------------------------------------------------------------
 # Outputs of the commands parsed elsewhere, checked before they start
+
+
+# fewer output times than this and a rate, frequency or period fitted to the series is no
+# measurement (the fit follows the start-up transient; measured: decay_rate_ratio -0.1 from 3 times)
+MIN_FIT_OUTPUTS = 10
 
 
 def _option_values(argv, option):

@@ -377,9 +377,11 @@ def plot_workprecision(ds: xr.Dataset, path) -> None:
     import matplotlib.ticker
     from pathlib import Path
 
+    from sphverify.report.style import NEUTRAL, legend_outside, series_style
+
     cases = list(ds.case.values)
-    fig, axes = plt.subplots(2, len(cases), figsize=(5.2 * len(cases), 8.2), squeeze=False, constrained_layout=True)
-    colours = plt.get_cmap("tab10")
+    fig, axes = plt.subplots(2, len(cases), figsize=(5.2 * len(cases) + 2.0, 8.2), squeeze=False,
+                             constrained_layout=True)
     markers = ["o", "s", "^", "D", "v", "P"]
     for col, c in enumerate(cases):
         d = ds.sel(case=c)
@@ -393,7 +395,7 @@ def plot_workprecision(ds: xr.Dataset, path) -> None:
                     sizes = [12 + 40 * (res_vals.index(int(r)) / max(1, len(res_vals) - 1)) if int(r) in res_vals else 0
                              for r in x.resolution.values]
                     ok = np.isfinite(t) & np.isfinite(e) & (e > 0)
-                    ax.scatter(t[ok], e[ok], s=np.asarray(sizes)[ok], color=colours(b % 10),
+                    ax.scatter(t[ok], e[ok], s=np.asarray(sizes)[ok], color=series_style(f"scheme {s}")["color"],
                                marker=markers[k % len(markers)], alpha=0.8, label=f"scheme {s}" if k == 0 else None,
                                edgecolors="none")
             target = float(d.target_error)
@@ -403,8 +405,10 @@ def plot_workprecision(ds: xr.Dataset, path) -> None:
                 f = d.on_front.values.astype(bool)
                 ft, fe = d[cost].values[f], d.error.values[f]
                 order = np.argsort(ft)
-                ax.step(ft[order], fe[order], where="post", color="k", lw=1.2, label="Pareto front")
-                ax.scatter(ft, fe, s=70, facecolors="none", edgecolors="k", linewidths=1.0)
+                if ft.size >= 2:  # a front of one run is a circle, not a line the legend would promise
+                    ax.step(ft[order], fe[order], where="post", color=NEUTRAL, lw=1.2, label="Pareto front")
+                ax.scatter(ft, fe, s=70, facecolors="none", edgecolors=NEUTRAL, linewidths=1.0,
+                           label="on the front" if ft.size >= 2 else "Pareto front: one run")
                 if math.isfinite(float(d.cheapest_pair_interactions)):
                     ax.scatter([float(d.cheapest_pair_interactions)], [float(d.cheapest_error)], marker="*", s=220,
                                color="gold", edgecolors="k", zorder=5,
@@ -425,7 +429,8 @@ def plot_workprecision(ds: xr.Dataset, path) -> None:
             ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.set_ylabel(str(d.error_metric.values))
             ax.grid(True, which="both", alpha=0.3)
-            ax.legend(fontsize=6, loc="best", framealpha=0.7)
+            if col == len(cases) - 1:  # one legend per row, outside the data
+                legend_outside(ax, fontsize=6.5)
     path = Path(path)
     from sphverify.io import atomic_savefig
 
