@@ -314,4 +314,105 @@ def test_report_fits_the_study_metric_with_the_study_claim():
     assert got == {**fit_options(settings), "expected_order": 2.0}
     assert got["fit_range"] == [25, 200] and got["min_order"] == 1.5
     other = fit_settings(study, "velocity_error_l1")
-    assert "fit_range" not in other and other["expected_order"] == 2.0  # the case's declared order
+    # the study's asymptotic range holds for every metric it shows (a detected range dropped the
+    # finest point of a metric whose last step looked saturated: a 2-point fit on a 3-point study)
+    assert other["fit_range"] == [25, 200] and other["expected_order"] == 2.0  # the case's declared order
+    assert "min_order" not in other  # the claim's tolerances stay with the claim's metric
+
+
+def _pdf_texts(pdf_path):
+    from pypdf import PdfReader
+
+    reader = PdfReader(str(pdf_path))
+    return reader, [page.extract_text() or "" for page in reader.pages]
+
+
+def test_pdf_text_is_whole_relative_and_bookmarked(built):
+    """Read back from the PDF as a reader's tool sees it (pypdf's text extraction): no text cut
+    with an ellipsis, no absolute path of this machine, simplified units, one bookmark per
+    section (matplotlib writes none; sphverify.report.add_bookmarks adds them)."""
+    reports, _, html_path, pdf_path = built
+    reader, texts = _pdf_texts(pdf_path)
+    text = "\n".join(texts) + html_path.read_text()
+    assert "..." not in text and "\u2026" not in text
+    root = str(reports.resolve().parent)
+    assert root not in text, "an absolute path of the reports folder is in the report"
+    assert "per unit depth per unit depth" not in text and "L (U/L)" not in text
+    titles = [item.title for item in reader.outline if not isinstance(item, list)]
+    assert titles[0] == "Verdicts" and any(t.startswith("Study ") for t in titles)
+    assert "CI thresholds" in titles and "Operator consistency" in titles
+    # every bookmark points at the page whose footer names its section
+    for item in reader.outline:
+        if not isinstance(item, list):
+            page = reader.get_destination_page_number(item)
+            assert item.title in texts[page], (item.title, page)
+
+
+def test_pdf_table_cells_stay_in_their_columns():
+    """A table with a long reason, a long unbreakable token and long header words: every cell's
+    text, measured by the renderer, ends inside its column; nothing is dropped."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from sphverify.report.layout import ReportWriter, Table
+
+    pages = []
+
+    class Collect:
+        def savefig(self, fig):
+            pages.append(fig)
+
+    w = ReportWriter(Collect(), "t")
+    w.heading("Section", 1)
+    reason = "the error does not fall between the two finest resolutions " * 6
+    token = "taylor-green__hdx-1.5__resolution-24__shifting-delta-plus__viscosity-morris"
+    rows = [[k, reason, token, "PASS", "x" * 3] for k in range(3)]
+    w.table(Table(["#", "reason", "run file", "verdict", "thresholdsexpectationsheader"], rows))
+    w.finish()
+    texts = []
+    for fig in pages:
+        renderer = FigureCanvasAgg(fig).get_renderer()
+        for t in fig.texts:
+            texts.append((fig, t, t.get_window_extent(renderer)))
+    columns = w.last_table_columns  # (left, right) in figure pixels of the table's columns
+    drawn = "".join(t.get_text().replace("\n", "") for _, t, _ in texts)
+    assert reason.replace(" ", "") in "".join(drawn.split()) or reason.split()[0] in drawn
+    assert token.replace(" ", "") in "".join(drawn.split())  # broken over lines, not cut
+    checked = 0
+    for fig, t, box in texts:
+        gid = t.get_gid() or ""
+        if gid.startswith("table-cell-"):  # the cells (their column in the id), not headings or footers
+            left, right = columns[int(gid.rsplit("-", 1)[1])]
+            assert left - 0.5 <= box.x0 and box.x1 <= right + 0.5, (t.get_text()[:40], box.x0, box.x1, left, right)
+            checked += 1
+    assert checked >= 15
+    # no header broken inside a word
+    header = [t.get_text() for _, t, _ in texts if "thresholds" in t.get_text()]
+    assert header and all("thresholdsexpectationsheader" in h for h in header)
+
+
+def test_series_styles_fixed_per_label_and_two_point_fits_have_no_order():
+    from sphverify.report.style import order_text, reset_styles, series_style
+
+    reset_styles()
+    a = series_style("shifting = none")
+    b = series_style("shifting=delta-plus")
+    assert series_style("shifting=none") == a and a != b  # the same label, the same style, on any panel
+    assert len({tuple(series_style(f"operator {k}").items()) for k in range(14)}) == 14  # 14 operators apart
+    assert order_text(5.3, 2, "INCONCLUSIVE") == "2 points, no order"
+    assert order_text(1.96, 3, "PASS") == "p = 1.96 (PASS)"
+
+
+def test_step_progress_estimates_the_time_left():
+    import io
+
+    from sphverify.progress import StepProgress
+
+    now = [0.0]
+    out = io.StringIO()
+    p = StepProgress("report", {"a": 1.0, "b": 3.0}, stream=out, clock=lambda: now[0])
+    now[0] = 10.0
+    line = p.step_done("a")
+    # 10 s for weight 1: weight 3 left takes about 30 s
+    assert "about 30 s left" in line and line in out.getvalue()
+    now[0] = 40.0
+    assert p.step_done("b").endswith("40 s so far")

@@ -46,6 +46,20 @@ class TaylorGreen(Case):
                     "exact b = -8 pi^2 / Re", "exact solution; band: 5 % at the finest resolution",
                     min_t_end=0.5),
     )
+    # measured quantities shown without a verdict, with why (docs/cases.md, "Pressure error")
+    diagnostics = {
+        "pressure_error_l1": (
+            "diagnostic, no verdict. With the linear EOS p = c0^2 (rho - rho0) + p_b the pressure error is c0^2 times "
+            "the density error, and it is divided by max |p_exact| = rho0 U^2 e^(2bt) / 2, which decays five-fold by "
+            "t = 1 at Re 100: a density error delta = |rho - rho_exact| / rho0 reads as 2 delta / (Ma^2 e^(2bt)) "
+            "(about 970 delta at t = 1, Ma 0.1). The measured 1.1e-3 to 1.7e-3 of SPH density noise (no density "
+            "diffusion in this study; Antuono et al. 2010, doi:10.1016/j.cpc.2009.11.002, introduce the diffusive "
+            "term against exactly this noise) is therefore 100-170 % of max |p_exact|. Theory gives no bound for the "
+            "noise of this scheme; the acoustic start-up from the incompressible pressure (dp/dt = 2 b p is not "
+            "matched at t = 0) accounts for about 2 |b| L / (2 pi c0) = 2.5 % of p at the start. The mean pressure "
+            "is removed, so the background pressure and the mean density drift (shifting moves particles off the "
+            "lattice, where sum_i V_i <div u>_i is no longer zero) do not enter it."),
+    }
     metric_kinds = {"velocity_error_l1": "error", "pressure_error_l1": "error", "decay_rate_ratio": "ratio",
                     "max_speed_ratio": "ratio", "discretisation_error_l1": "error",
                     "compressibility_error_l1": "error"}

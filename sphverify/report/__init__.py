@@ -134,9 +134,9 @@ def add_bookmarks(pdf_path, outline) -> None:
     for level, text, page in outline:
         page = min(max(int(page), 0), n - 1)
         if level == 1:
-            parent = writer.add_outline_item(text, page)
+            parent = writer.add_outline_item(title=text, page_number=page)
         elif level == 2:
-            writer.add_outline_item(text, page, parent=parent)
+            writer.add_outline_item(title=text, page_number=page, parent=parent)
     writer.page_mode = "/UseOutlines"  # a viewer opens with the bookmarks shown
     with open(pdf_path, "wb") as f:
         writer.write(f)

@@ -44,6 +44,7 @@ def convergence_figure(study: StudyData, c: xr.Dataset, metrics: list, against: 
         table = convergence_table(c, metric, against, **settings)
         tables.append((metric, table))
         expected = settings.get("expected_order")
+        diagnostic = metric in _diagnostics(study)
         all_x, all_y = [], []
         handles = []
         for i, path in enumerate(paths):
@@ -67,7 +68,7 @@ def convergence_figure(study: StudyData, c: xr.Dataset, metrics: list, against: 
             text = path.name
             if row is not None:
                 n_used = int(row["n_used"])
-                text += ": " + order_text(row["order"], n_used, row["verdict"] if n_used >= 3 else "")
+                text += ": " + order_text(row["order"], n_used, row["verdict"] if n_used >= 3 and not diagnostic else "")
                 xs = np.sort(x[ok & used])
                 if n_used >= 3 and math.isfinite(row["order"]) and xs.size >= 2:
                     ax.plot(xs, row["constant"] * xs ** row["order"], "--", color=color, lw=1.0)
@@ -90,7 +91,7 @@ def convergence_figure(study: StudyData, c: xr.Dataset, metrics: list, against: 
             handles.extend(reference_slopes(ax, all_x, all_y, (1, 2)))
         handles.append(Line2D([], [], color="gray", marker="o", mfc="white", ls="none", label="not in the fit"))
         legend_outside(ax, handles=handles)
-        ax.set_title(metric_label(metric))
+        ax.set_title(metric_label(metric) + (" (diagnostic: no verdict)" if diagnostic else ""))
         ax.set_ylabel(metric_label(metric))
         _data_ticks(ax, all_x, against)
         tidy_log_axes(ax)
@@ -99,6 +100,43 @@ def convergence_figure(study: StudyData, c: xr.Dataset, metrics: list, against: 
         else:
             ax.set_xlabel(axis_label(against))
     return fig, tables
+
+
+def _diagnostics(study) -> dict:
+    """The case's measured quantities shown without a verdict, with the reason (``Case.diagnostics``)."""
+    case = study.case_object
+    return dict(getattr(case, "diagnostics", {}) or {}) if case is not None else {}
+
+
+def diagnostic_notes(study, metrics) -> list[str]:
+    """One paragraph per diagnostic metric on the study's panels: the case's explanation, and
+    what this study measured of it (range over the ok runs at t_end) with the mean density
+    drift of each run's last snapshot (mass is conserved: a drift of the mean density is the
+    particle volumes no longer tiling the domain)."""
+    out = []
+    diag = _diagnostics(study)
+    for metric in metrics:
+        if metric not in diag:
+            continue
+        values = [r.scalars.get(f"final_{metric}", math.nan) for r in study.ok_runs()]
+        values = [v for v in values if math.isfinite(v)]
+        measured = (f" Measured here at t_end: {100 * min(values):.0f}-{100 * max(values):.0f} % over "
+                    f"{len(values)} ok runs." if values else "")
+        drifts = []
+        for r in study.ok_runs():
+            if r.run_file is None or not Path(r.run_file).is_file():
+                continue
+            try:
+                with xr.open_dataset(r.run_file) as ds:
+                    if ds.sizes.get("snapshot", 0) and "rho" in ds:
+                        rho0 = float(_json(ds.attrs.get("config"), {}).get("rho0", 1.0) or 1.0)
+                        first, last = float(ds["rho"].isel(snapshot=0).mean()), float(ds["rho"].isel(snapshot=-1).mean())
+                        drifts.append(f"{point_label(r.point, short=True)} {100 * (last - first) / rho0:+.2f} %")
+            except Exception:  # an unreadable file: no drift to show
+                continue
+        drift = (" Mean density drift, first to last snapshot: " + "; ".join(drifts) + ".") if drifts else ""
+        out.append(f"{metric_label(metric)}: {diag[metric]}{measured}{drift}")
+    return out
 
 
 def _data_ticks(ax, x, against):

@@ -49,7 +49,9 @@ def set_path_display(reports_dir) -> None:
 
     from sphverify.references import reference_data_dir
 
-    pairs = [(Path(reports_dir).resolve(), Path(reports_dir).name or "reports")]
+    reports = Path(reports_dir).resolve()
+    # the reports folder by its name, the folder it is in (the project) as the relative root
+    pairs = [(reports, reports.name or "reports"), (reports.parent, ".")]
     ref = reference_data_dir()
     if ref is not None:
         pairs.append((Path(ref).resolve(), "reference_data"))
@@ -145,6 +147,11 @@ class ReportWriter:
             name, k = f"{base}-{k}", k + 1
         self._ids.add(name)
         return name
+
+    def _page_dpi(self) -> float:
+        import matplotlib
+
+        return float(self._page.dpi) if self._page is not None else float(matplotlib.rcParams["figure.dpi"])
 
     # --- blocks
     def heading(self, text: str, level: int = 1):
@@ -274,6 +281,8 @@ class ReportWriter:
         status = t.row_status or [""] * len(body)
         x0 = [MARGIN + sum(widths[:j]) / 72 for j in range(len(widths))]
         total_w = sum(widths) / 72
+        dpi = self._page_dpi()  # columns in the page's display pixels (what a test measures text in)
+        self.last_table_columns = [(x0[j] * dpi, (x0[j] + widths[j] / 72) * dpi) for j in range(len(widths))]
 
         def rect(y, h, color):
             fig = self._page
@@ -286,7 +295,7 @@ class ReportWriter:
                 if cell and any(cell):
                     self._page.text((x0[j] + pad / 72) / PAGE[0], 1 - (self._y + 1.1 / 72) / PAGE[1], "\n".join(cell),
                                     fontsize=size, va="top", ha="left", weight="bold" if bold else "normal",
-                                    linespacing=1.1, parse_math=False)
+                                    linespacing=1.1, parse_math=False, gid=f"table-cell-{j}")
             self._y += h
 
         if t.title:

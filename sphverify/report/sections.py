@@ -11,7 +11,8 @@ from .common import _plain, _style, axis_label, fmt, new_figure
 from .layout import ReportWriter, Table
 from .budget import error_budget_table
 from .data import StudyData, against_axis, convergence_metrics, representative_run, with_derived
-from .figures import (_data_ticks, case_figures, convergence_figure, energy_figure, group_alike_snapshots,
+from .figures import (_data_ticks, case_figures, convergence_figure, diagnostic_notes, energy_figure,
+                      group_alike_snapshots,
                       snapshot_figure, snapshot_sources, tidy_log_axes, work_precision_figure)
 
 
@@ -130,6 +131,8 @@ def study_section(w: ReportWriter, study: StudyData):
         w.figure(fig, "Error against particle spacing, log-log; filled points are in the fit, dashed the "
                       "fitted power law, the triangle the expected order.")
         w.table(convergence_tables(tables, against))
+        for text in diagnostic_notes(study, metrics):
+            w.paragraph(text)
         rt = richardson_block(cx, study.axes, metrics[0], against)
         if rt is not None:
             w.table(rt)
