@@ -68,15 +68,21 @@ def error_budget_table(study) -> Table | None:
         return None
     t_end = next((r.config.get("t_end") for r in study.runs if r.config.get("t_end") is not None), None)
     with_other = any(d["other"] for d in rows)
+    # the time-step / space split needs a run at half the CFL number; without any, its columns
+    # would be all "-": they are left out and the note says why
+    split = any(math.isfinite(d["time"]) for d in rows)
     cells = [([d["other"] or "-"] if with_other else [])
-             + [d["resolution"], d["mach"], d["cfl"], d["total"], d["model"], d["discretisation"],
-                d["time"] if math.isfinite(d["time"]) else "-", d["space"] if math.isfinite(d["space"]) else "-",
-                f"{d['floor']} ({100 * d['floor_share']:.0f} %)"] for d in rows]
-    columns = ["resolution", "Ma", "CFL", "total E", "compressibility C", "discretisation D", "time step T",
-               "space S", "floor (share of the parts)"]
+             + [d["resolution"], d["mach"], d["cfl"], d["total"], d["model"], d["discretisation"]]
+             + ([d["time"] if math.isfinite(d["time"]) else "no half-CFL run",
+                 d["space"] if math.isfinite(d["space"]) else "no half-CFL run"] if split else [])
+             + [f"{d['floor']} ({100 * d['floor_share']:.0f} %)"] for d in rows]
+    columns = (["resolution", "Ma", "CFL", "total E", "compressibility C", "discretisation D"]
+               + (["time step T", "space S"] if split else []) + ["floor (share of the parts)"])
+    note = ("E: velocity error against the exact (incompressible) solution; C: the weakly-compressible "
+            "flow at the run's Mach number against it (spectral reference, the O(Ma^2) part no "
+            "resolution removes); D: the run against that flow (E <= D + C). ")
+    note += ("With a run at half the CFL number: T = D(CFL) - D(CFL/2), S = D(CFL/2). The floor is the largest part."
+             if split else "No run of this study has a partner at half the CFL number, so D is not split into "
+             "its time-step and space parts. The floor is the larger of C and D.")
     return Table((["other swept values"] if with_other else []) + columns, cells,
-                 title="Error budget" + (f" at t = {t_end:g}" if t_end is not None else ""),
-                 note="E: velocity error against the exact (incompressible) solution; C: the weakly-compressible "
-                      "flow at the run's Mach number against it (spectral reference, the O(Ma^2) part no "
-                      "resolution removes); D: the run against that flow (E <= D + C). With a run at half the "
-                      "CFL number: T = D(CFL) - D(CFL/2), S = D(CFL/2). The floor is the largest part.")
+                 title="Error budget" + (f" at t = {t_end:g}" if t_end is not None else ""), note=note)
