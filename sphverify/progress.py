@@ -54,7 +54,7 @@ class SweepProgress:
     in logs) whether or not the stream is a terminal::
 
         sweep taylor_green: 12 runs, 2 already done, 10 to run
-        [3/10] taylor-green__hdx-2.0__resolution-32  ok  4.1 s  velocity_error_l1=0.0123
+        [3/10] taylor-green__hdx-2.0__resolution-32  ok  4.1 s  velocity_error_l1=0.0123  (about 30 s left)
         sweep taylor_green: 10 ran (9 ok, 1 failed), 2 already done, 45.3 s
 
     The key metric is the study's ``[convergence]`` metric (its last value for a time series),
@@ -96,7 +96,11 @@ class SweepProgress:
         if status != "ok":
             why = str(ds.attrs.get("error") or ds.attrs.get("failure") or "")
             why = f"  ({why[:100]}{'...' if len(why) > 100 else ''})" if why and why != "{}" else ""
-        self._write(f"[{self.done}/{self.total}] {name}  {status}{wall_text}{self._metric_text(ds)}{why}")
+        left = ""
+        if self.done < self.total:  # the mean time per run so far, times the runs left
+            elapsed = time.perf_counter() - self.t0
+            left = f"  (about {elapsed / self.done * (self.total - self.done):.0f} s left)"
+        self._write(f"[{self.done}/{self.total}] {name}  {status}{wall_text}{self._metric_text(ds)}{why}{left}")
         if self.done == self.total:
             failed = self.done - self.ok
             self._write(f"{self.label}: {self.done} ran ({self.ok} ok" + (f", {failed} failed" if failed else "")

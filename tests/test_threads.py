@@ -1,5 +1,6 @@
 """Thread policy (solver.threads), its use by sweeps, and the sweep's per-run progress lines."""
 import io
+import re
 
 import numba
 import numpy as np
@@ -106,7 +107,9 @@ def test_progress_prints_one_line_per_run_and_a_count():
     bar.run_done("taylor-green__resolution-64", _run_ds(status="error", error="ValueError: boom"))
     lines = out.getvalue().splitlines()
     assert lines[0] == "sweep tg: 3 runs, 1 already done, 2 to run"
-    assert lines[1] == "[1/2] taylor-green__resolution-32  ok  1.2 s  velocity_error_l1=0.0123"
+    # an estimate of the time left (mean time per run so far x runs left) until the last run
+    assert re.fullmatch(r"\[1/2\] taylor-green__resolution-32  ok  1\.2 s  velocity_error_l1=0\.0123  "
+                        r"\(about \d+ s left\)", lines[1]), lines[1]
     assert lines[2] == "[2/2] taylor-green__resolution-64  error  1.2 s  (ValueError: boom)"
     assert lines[3].startswith("sweep tg: 2 ran (1 ok, 1 failed), 1 already done, ")
 
