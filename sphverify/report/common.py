@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 import math
-import textwrap
+import re
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -240,22 +240,46 @@ def _wrap_cell(text: str, width: float, size: float, bold=False) -> list:
     return out
 
 
+# a line may break after "_", "/" or a "-" that is not a sign or an exponent's ("1.2e-07", "-0.5")
+_BREAK_AFTER = re.compile(r"(?:[^_/\-]|-(?=\d))*(?:[_/]|-(?!\d))|(?:[^_/\-]|-(?=\d))+")
+
+
+def _pieces(text: str) -> list:
+    """``(piece, space before)``: the words of ``text`` split after "_", "-" and "/"."""
+    out = []
+    for wi, word in enumerate(text.split(" ")):
+        for pi, piece in enumerate(_BREAK_AFTER.findall(word) or [""]):
+            out.append((piece, wi > 0 and pi == 0))
+    return out
+
+
 def _wrap_line(text: str, width: float, size: float, bold=False) -> list:
-    if not text:
-        return [""]
-    full = _text_width(text, size, bold)
-    if full <= width:
+    """Greedy wrapping by measured width at spaces and after "_", "-", "/"; a piece wider than
+    the column is broken between characters (nothing is cut)."""
+    if not text or _text_width(text, size, bold) <= width:
         return [text]
-    chars = max(4, int(len(text) * width / full))
-    lines = textwrap.wrap(text, chars, break_long_words=True, break_on_hyphens=False)
-    while chars > 4 and any(_text_width(x, size, bold) > width for x in lines):
-        chars -= 1
-        lines = textwrap.wrap(text, chars, break_long_words=True, break_on_hyphens=False)
-    return lines  # every line: the report cuts no text (a tall row is a tall row)
+    lines, cur = [], ""
+    for piece, space in _pieces(text):
+        cand = cur + (" " if space and cur else "") + piece
+        if _text_width(cand, size, bold) <= width:
+            cur = cand
+            continue
+        if cur:
+            lines.append(cur)
+        cur = piece
+        while _text_width(cur, size, bold) > width and len(cur) > 1:  # an unbreakable piece: by characters
+            k = len(cur) - 1
+            while k > 1 and _text_width(cur[:k], size, bold) > width:
+                k -= 1
+            lines.append(cur[:k])
+            cur = cur[k:]
+    if cur:
+        lines.append(cur)
+    return lines
 
 
 def longest_word_width(text: str, size: float, bold=False) -> float:
-    """Width in points of the longest word of ``text`` (a header column is at least this wide,
-    so that no header breaks inside a word)."""
-    words = str(text).split()
-    return max((_text_width(w, size, bold) for w in words), default=0.0)
+    """Width in points of the widest piece of ``text`` that ``_wrap_cell`` cannot break (words
+    split after "_", "-", "/"): a column at least this wide breaks no word inside."""
+    return max((_text_width(p, size, bold) for line in str(text).split("\n") for p, _ in _pieces(line)),
+               default=0.0)

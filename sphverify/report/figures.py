@@ -91,7 +91,7 @@ def convergence_figure(study: StudyData, c: xr.Dataset, metrics: list, against: 
             handles.extend(reference_slopes(ax, all_x, all_y, (1, 2)))
         handles.append(Line2D([], [], color="gray", marker="o", mfc="white", ls="none", label="not in the fit"))
         legend_outside(ax, handles=handles)
-        ax.set_title(metric_label(metric) + (" (diagnostic: no verdict)" if diagnostic else ""))
+        ax.set_title(metric_label(metric) + ("\ndiagnostic: no verdict (see the text)" if diagnostic else ""))
         ax.set_ylabel(metric_label(metric))
         _data_ticks(ax, all_x, against)
         tidy_log_axes(ax)

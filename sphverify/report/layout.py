@@ -270,7 +270,13 @@ class ReportWriter:
             size = 6.5
             natural = natural_widths(size)
         widths = _fit_widths(natural, usable, minimum=min(40.0, usable / max(len(header), 1)))
-        widths = _header_words_fit(widths, [longest_word_width(h, size, True) + 2 * pad + 1 for h in header])
+        # every column at least as wide as its widest unbreakable piece (header or cell), when
+        # the page has room for that; else the header's alone (a cell piece then breaks)
+        words = [max([longest_word_width(header[j], size, True)] + [longest_word_width(r[j], size) for r in cells])
+                 + 2 * pad + 1 for j in range(len(header))]
+        if sum(words) > usable:
+            words = [longest_word_width(h, size, True) + 2 * pad + 1 for h in header]
+        widths = _header_words_fit(widths, words)
         wrap = lambda text, j, bold=False: _wrap_cell(text, widths[j] - 2 * pad, size, bold)  # noqa: E731
         head_lines = [wrap(h, j, True) for j, h in enumerate(header)]
         body = [[wrap(c, j) for j, c in enumerate(r)] for r in cells]
