@@ -395,7 +395,7 @@ def plot_workprecision(ds: xr.Dataset, path) -> None:
                     sizes = [12 + 40 * (res_vals.index(int(r)) / max(1, len(res_vals) - 1)) if int(r) in res_vals else 0
                              for r in x.resolution.values]
                     ok = np.isfinite(t) & np.isfinite(e) & (e > 0)
-                    ax.scatter(t[ok], e[ok], s=np.asarray(sizes)[ok], color=series_style(f"scheme {s}")["color"],
+                    ax.scatter(t[ok], e[ok], s=np.asarray(sizes)[ok], color=series_style(f"scheme {s}", group="scheme")["color"],
                                marker=markers[k % len(markers)], alpha=0.8, label=f"scheme {s}" if k == 0 else None,
                                edgecolors="none")
             target = float(d.target_error)

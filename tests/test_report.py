@@ -397,7 +397,9 @@ def test_series_styles_fixed_per_label_and_two_point_fits_have_no_order():
     a = series_style("shifting = none")
     b = series_style("shifting=delta-plus")
     assert series_style("shifting=none") == a and a != b  # the same label, the same style, on any panel
-    assert len({tuple(series_style(f"operator {k}").items()) for k in range(14)}) == 14  # 14 operators apart
+    # 14 operators apart, in solid lines (their own group: the first 14 styles)
+    styles = [series_style(f"op{k}", group="operator") for k in range(14)]
+    assert len({s["color"] for s in styles}) == 14 and {s["ls"] for s in styles} == {"-"}
     assert order_text(5.3, 2, "INCONCLUSIVE") == "2 points, no order"
     assert order_text(1.96, 3, "PASS") == "p = 1.96 (PASS)"
 

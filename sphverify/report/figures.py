@@ -225,7 +225,7 @@ def energy_figure(study: StudyData, run: RunInfo, ds: xr.Dataset):
     for name, label in terms:
         if name in ds:
             v = ds[name].values
-            st = series_style(name)
+            st = series_style(name, group="energy")
             ax1.plot(t, v - v[0], label=label, color=st["color"], ls=st["ls"], marker=marker, ms=3)
     ax1.axhline(0, color="k", lw=0.6)
     ax1.set_xlabel(_time_label(study))

@@ -375,7 +375,7 @@ def consistency_figure(ds):
                 v = da.sel(operator=op, **({"field": fname} if fname is not None else {})).values
                 if np.isfinite(v).sum() >= 2 and (v[np.isfinite(v)] > 0).all():
                     label = f"{op}" + (f" ({fname})" if fname is not None else "")
-                    st = series_style(f"operator {op}")  # one style per operator on every panel
+                    st = series_style(str(op), group="operator")  # one style per operator on every panel
                     ax.loglog(h, v, color=st["color"], ls=st["ls"], marker=st["marker"], ms=3.5)
                     handles.setdefault(label, Line2D([], [], color=st["color"], ls=st["ls"], marker=st["marker"],
                                                      ms=3.5, label=label))
@@ -462,7 +462,7 @@ def bench_section(w: ReportWriter, files: list[Path]):
                         for nt in ds.threads.values:
                             y = ds[var].sel(hdx=hdx, threads=nt)
                             label = f"h/dx {fmt(_plain(hdx))}, {fmt(_plain(nt))} thread(s)"
-                            st = series_style(label)
+                            st = series_style(label, group="bench")
                             ax.plot(ds.resolution.values, y.values, color=st["color"], ls=st["ls"],
                                     marker=st["marker"], label=label)
                     ax.set_xscale("log")

@@ -4,8 +4,8 @@ the data; slope triangles and reference slopes on log-log axes; unit labels simp
 function (``sphverify.units.simplify_units``); how a fitted order is named in a legend.
 
 Colours: a label ("shifting = none", "scheme 5", "grad-sym (p-even)") gets the next free style of
-``SERIES_STYLES`` the first time it is drawn and keeps it on every later panel and page
-(``reset_styles`` starts a report). Spaces around "=" do not make another label.
+``SERIES_STYLES`` in its group the first time it is drawn and keeps it on every later panel and
+page (``reset_styles`` starts a report). Spaces around "=" do not make another label.
 """
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ NEUTRAL = "#444444"  # slope triangles, reference slopes, Pareto fronts
 SPEED_CMAP = "YlOrRd"  # light at zero speed: a fluid at rest is not a black panel
 PRESSURE_CMAP = "viridis"
 
-_ASSIGNED: dict[str, int] = {}
+_ASSIGNED: dict[str, dict[str, int]] = {}
 
 
 def _key(label: str) -> str:
@@ -44,12 +44,15 @@ def reset_styles() -> None:
     _ASSIGNED.clear()
 
 
-def series_style(label: str) -> dict:
-    """``{"color", "ls", "marker"}`` of ``label``: the same on every panel and page."""
+def series_style(label: str, group: str = "runs") -> dict:
+    """``{"color", "ls", "marker"}`` of ``label``: the same on every panel and page. Labels of
+    one ``group`` (runs and paths by their swept values; "energy" terms; "operator"s) never share a
+    style; different groups, which never share a panel, count from the first style each."""
+    assigned = _ASSIGNED.setdefault(group, {})
     key = _key(label)
-    if key not in _ASSIGNED:
-        _ASSIGNED[key] = len(_ASSIGNED)
-    return dict(SERIES_STYLES[_ASSIGNED[key] % len(SERIES_STYLES)])
+    if key not in assigned:
+        assigned[key] = len(assigned)
+    return dict(SERIES_STYLES[assigned[key] % len(SERIES_STYLES)])
 
 
 def legend_outside(ax, handles=None, fontsize=7.5, title=None, ncol=1):
