@@ -49,9 +49,10 @@ def cf_units(text) -> tuple[str, str | None]:
 # matching none keeps no units, and the CF test names it.
 _SECONDS = re.compile(r"(^|_)s($|_)|seconds")
 _NANOSECONDS = re.compile(r"(^|_)ns(_|$)")
-_DIMENSIONLESS = re.compile(r"cfl|ratio|share|error|^n_|count|speedup|threads|pairs|flag|probe|order|hdx|"
+_DIMENSIONLESS = re.compile(r"cfl|ratio|share|error|(^|_)n_|particles|count|speedup|threads|pairs|flag|probe|order|hdx|"
                             r"resolution|load|cores|steps|interactions|evaluations|fluid|rebuilds|stable|"
-                            r"applicable|bound|front|diff|level|eps|^h$|^h_|build|fraction|index|repeats|per_step")
+                            r"applicable|bound|front|diff|level|eps|^h$|^h_|build|fraction|index|repeats|per_step|nx|warm|"
+                            r"extrapolated|cheapest")
 
 
 def default_units(name: str) -> str | None:

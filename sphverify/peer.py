@@ -542,6 +542,8 @@ def build_dataset(peer, ours, rows, opts: Options, version, commands, load_start
     }
     for k, v in attrs.items():
         ds[k].attrs["long_name"] = v
+    for k in ("peer_dt", "ours_dt"):  # the time step, in the case's time scale (CF: units 1 + units_scale)
+        ds[k].attrs["units"] = "L/U"
     ds.attrs.update(
         title="Taylor-Green at equal error: PySPH (EDAC, its own example) against sphverify",
         pysph_version=version, peer_pins=" ".join(PEER_PINS), t_end=opts.t_end, re=opts.re,

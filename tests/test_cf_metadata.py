@@ -149,3 +149,20 @@ def test_bench_datasets_are_cf(tmp_path, monkeypatch):
                                                                                         "none": 1e-3}))
     ds = bench_goals.run_goals(resolution=12, thread_resolution=12, progress=lambda *a: None)
     assert_cf(write_dataset(ds, tmp_path / "goals.nc"))
+
+
+def test_peer_comparison_variables_get_units():
+    # the PySPH comparison (sphverify.peer) needs PySPH to run, so its dataset's variable names are
+    # checked against the unit rules directly: every one gets a unit (none would fail the CF check)
+    from sphverify.cf import default_units
+
+    names = ([f"peer_{k}" for k in ("nx", "n_particles", "n_steps", "error", "solver_s", "setup_s", "process_s",
+                                      "cache_warm", "load1_before", "load1_after")]
+             + [f"ours_{k}" for k in ("resolution", "n_particles", "n_steps", "error", "solver_s", "process_s",
+                                      "load1_before")]
+             + [f"equal_error_{k}" for k in ("peer_solver_s", "peer_process_s", "extrapolated", "from_nx",
+                                             "ratio_solver", "ratio_process", "ours_cheapest", "measured_nx",
+                                             "measured_solver_s", "measured_ratio_solver")])
+    units = {n: default_units(n) for n in names}
+    assert None not in units.values(), units
+    assert units["peer_solver_s"] == "s" and units["peer_nx"] == "1"

@@ -1,7 +1,9 @@
 """Verification report: ``sphverify report`` reads what the studies wrote under ``reports/`` and
 builds ``reports/index.html`` (self-contained: figures embedded as base64 PNG, CSS inline, no
 external reference, opens offline) and ``reports/report.pdf`` (matplotlib PdfPages, A4
-landscape: a title page, then the same figures and tables as the HTML).
+landscape: a title page, then the same figures and tables as the HTML; a bookmark per section and
+sub-section, added with pypdf). Every figure takes its style from ``sphverify.report.style``;
+docs/report.md describes what the pages show.
 
 Nothing is computed but fits and plots: the report only reads datasets.
 
