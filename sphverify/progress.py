@@ -1,4 +1,6 @@
-"""A terminal progress bar (steps, simulated time, time left); silent when not a terminal."""
+"""Progress of runs and long commands: a terminal bar (steps, simulated time, time left), plain
+lines with an estimate when the output is not a terminal, a sweep's line per run, a report's line per
+section."""
 from __future__ import annotations
 
 import sys
@@ -6,26 +8,45 @@ import time
 
 
 class ProgressBar:
-    def __init__(self, label: str = "", stream=None, enabled: bool | None = None, min_interval: float = 0.2):
+    """Progress of one run: on a terminal a bar redrawn in place; elsewhere (make, a log file) a
+    plain line at most every ``plain_interval`` seconds, so that a long run is not silent::
+
+        taylor-green: 45 % (t = 0.45), 20 s so far, about 25 s left
+    """
+
+    def __init__(self, label: str = "", stream=None, enabled: bool | None = None, min_interval: float = 0.2,
+                 plain_interval: float = 15.0, clock=time.perf_counter):
         self.stream = stream or sys.stderr
-        self.enabled = self.stream.isatty() if enabled is None else enabled
+        tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.enabled = True if enabled is None else enabled
+        self.plain = not tty if enabled is None else False
         self.label = label
-        self.min_interval = min_interval
-        self.t0 = time.perf_counter()
-        self._last = 0.0
+        self.min_interval = plain_interval if self.plain else min_interval
+        self.clock = clock
+        self.t0 = clock()
+        self._last = self.t0
 
     def __call__(self, done: int, total: int, sim_time: float | None = None):
         if not self.enabled:
             return
-        now = time.perf_counter()
-        if done < total and now - self._last < self.min_interval:
+        now = self.clock()
+        if now - self._last < self.min_interval and not (done >= total and not self.plain):
             return
         self._last = now
         frac = done / max(total, 1)
         elapsed = now - self.t0
         left = elapsed / frac - elapsed if frac > 0 else float("nan")
-        bar = "#" * int(30 * frac)
         t = f" t={sim_time:.4g}" if sim_time is not None else ""
+        if self.plain:
+            if done >= total:
+                return  # the command prints its result
+            self.stream.write(f"{self.label}: {100 * frac:.0f} %" + (f" (t = {sim_time:.4g})" if sim_time is not None
+                                                                     else "")
+                              + f", {elapsed:.0f} s so far" + (f", about {left:.0f} s left" if left == left else "")
+                              + "\n")
+            self.stream.flush()
+            return
+        bar = "#" * int(30 * frac)
         self.stream.write(f"\r{self.label} [{bar:<30}] {done}/{total}{t} elapsed {elapsed:.1f}s left {left:.1f}s ")
         if done >= total:
             self.stream.write("\n")

@@ -418,3 +418,24 @@ def test_step_progress_estimates_the_time_left():
     assert "about 30 s left" in line and line in out.getvalue()
     now[0] = 40.0
     assert p.step_done("b").endswith("40 s so far")
+
+
+def test_run_progress_off_a_terminal_is_a_line_every_interval():
+    # under make the stream is no terminal: no bar redrawn with "\\r", but a plain line at most every
+    # plain_interval seconds with the time left (elapsed / fraction done - elapsed)
+    import io
+
+    from sphverify.progress import ProgressBar
+
+    now = [0.0]
+    out = io.StringIO()  # isatty() is False
+    bar = ProgressBar("taylor-green", stream=out, plain_interval=15.0, clock=lambda: now[0])
+    now[0] = 5.0
+    bar(10, 100, 0.1)  # too soon after the start: nothing
+    now[0] = 20.0
+    bar(40, 100, 0.4)
+    now[0] = 25.0
+    bar(50, 100, 0.5)  # 5 s after the last line: nothing
+    now[0] = 40.0
+    bar(100, 100, 1.0)  # done: the command prints its result
+    assert out.getvalue() == "taylor-green: 40 % (t = 0.4), 20 s so far, about 30 s left\n"
