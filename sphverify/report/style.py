@@ -106,8 +106,11 @@ def reference_slopes(ax, x, y, orders=(1, 2), color=NEUTRAL):
         ys = yc * (xs / xc) ** p
         ls = styles[k % len(styles)]
         ax.plot(xs, ys, ls=ls, color=color, lw=1.0, alpha=0.8)
-        xt = xs[0] * (xs[1] / xs[0]) ** 0.8  # the label inside the axes, near the right end
-        ax.text(xt, yc * (xt / xc) ** p, f"slope {p:g}", color=color, fontsize=7, va="bottom", ha="right")
+        # the label at the right end, inside the axes, where the lines are furthest apart: the
+        # steepest above its line, the others below theirs
+        xt = xs[1]
+        ax.text(xt, yc * (xt / xc) ** p, f"slope {p:g}", color=color, fontsize=7, ha="right",
+                va="bottom" if p == max(orders) else "top")
         handles.append(Line2D([], [], color=color, ls=ls, lw=1.0, label=f"reference slope {p:g}"))
     return handles
 
