@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 import math
-import textwrap
+import re
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -175,7 +175,7 @@ def _positive(values) -> bool:
     return bool(np.any(np.isfinite(v) & (v > 0)))
 
 
-PDF_CELL_LINES = 4  # a PDF table cell wraps onto at most this many lines
+PDF_CELL_LINES = 4  # a PDF table cell of more lines than this makes its column wider, when there is room
 
 
 _WIDTH_CACHE: dict = {}
@@ -205,18 +205,21 @@ def _clip(text: str, n: int) -> str:
 
 def _fit_widths(natural, usable, minimum):
     """Column widths summing to at most ``usable``: narrow columns keep their natural width,
-    the wide ones share what is left equally (water-filling)."""
+    the wide ones share what is left in proportion to the square root of their natural width
+    (water-filling: a long note gets more room than a short label, not all of it)."""
     if sum(natural) <= usable:
         return list(natural)
     widths = [None] * len(natural)
     free = list(range(len(natural)))
     left = usable
     while free:
-        share = left / len(free)
-        fixed = [j for j in free if natural[j] <= share]
+        weight = {j: natural[j] ** 0.5 for j in free}
+        total = sum(weight.values())
+        share = {j: left * weight[j] / total for j in free}
+        fixed = [j for j in free if natural[j] <= share[j]]
         if not fixed:
             for j in free:
-                widths[j] = max(share, minimum)
+                widths[j] = max(share[j], minimum)
             break
         for j in fixed:
             widths[j] = natural[j]
@@ -226,18 +229,57 @@ def _fit_widths(natural, usable, minimum):
 
 
 def _wrap_cell(text: str, width: float, size: float, bold=False) -> list:
-    """``text`` wrapped to lines of at most ``width`` points (at most PDF_CELL_LINES lines)."""
+    """``text`` wrapped to lines of at most ``width`` points, at spaces (each of its own lines
+    separately); a word longer than the column is broken (a table cell never leaves its
+    column). Nothing is cut."""
     if not text:
         return [""]
-    full = _text_width(text, size, bold)
-    if full <= width:
+    out = []
+    for para in str(text).split("\n"):
+        out.extend(_wrap_line(para, width, size, bold))
+    return out
+
+
+# a line may break after "_", "/" or a "-" that is not a sign or an exponent's ("1.2e-07", "-0.5")
+_BREAK_AFTER = re.compile(r"(?:[^_/\-]|-(?=\d))*(?:[_/]|-(?!\d))|(?:[^_/\-]|-(?=\d))+")
+
+
+def _pieces(text: str) -> list:
+    """``(piece, space before)``: the words of ``text`` split after "_", "-" and "/"."""
+    out = []
+    for wi, word in enumerate(text.split(" ")):
+        for pi, piece in enumerate(_BREAK_AFTER.findall(word) or [""]):
+            out.append((piece, wi > 0 and pi == 0))
+    return out
+
+
+def _wrap_line(text: str, width: float, size: float, bold=False) -> list:
+    """Greedy wrapping by measured width at spaces and after "_", "-", "/"; a piece wider than
+    the column is broken between characters (nothing is cut)."""
+    if not text or _text_width(text, size, bold) <= width:
         return [text]
-    chars = max(4, int(len(text) * width / full))
-    lines = textwrap.wrap(text, chars, break_long_words=True, break_on_hyphens=False)
-    while chars > 4 and any(_text_width(x, size, bold) > width for x in lines):
-        chars -= 1
-        lines = textwrap.wrap(text, chars, break_long_words=True, break_on_hyphens=False)
-    if len(lines) > PDF_CELL_LINES:
-        lines = lines[:PDF_CELL_LINES]
-        lines[-1] = _clip(lines[-1] + " \u2026", chars)
+    lines, cur = [], ""
+    for piece, space in _pieces(text):
+        cand = cur + (" " if space and cur else "") + piece
+        if _text_width(cand, size, bold) <= width:
+            cur = cand
+            continue
+        if cur:
+            lines.append(cur)
+        cur = piece
+        while _text_width(cur, size, bold) > width and len(cur) > 1:  # an unbreakable piece: by characters
+            k = len(cur) - 1
+            while k > 1 and _text_width(cur[:k], size, bold) > width:
+                k -= 1
+            lines.append(cur[:k])
+            cur = cur[k:]
+    if cur:
+        lines.append(cur)
     return lines
+
+
+def longest_word_width(text: str, size: float, bold=False) -> float:
+    """Width in points of the widest piece of ``text`` that ``_wrap_cell`` cannot break (words
+    split after "_", "-", "/"): a column at least this wide breaks no word inside."""
+    return max((_text_width(p, size, bold) for line in str(text).split("\n") for p, _ in _pieces(line)),
+               default=0.0)
