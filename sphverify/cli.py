@@ -272,7 +272,9 @@ COMMANDS = {"run": cmd_run, "cases": cmd_cases}
 # matplotlib, scipy or dask): name -> module with ``cli_main(argv)`` or ``add_cli(subparsers)``
 EXTRA_COMMANDS = {"sweep": "sphverify.sweep", "check": "sphverify.check", "convergence": "sphverify.convergence",
                   "consistency": "sphverify.consistency", "stability": "sphverify.stability",
-                  "workprecision": "sphverify.workprecision", "report": "sphverify.report"}
+                  "workprecision": "sphverify.workprecision", "report": "sphverify.report",
+                  # another code's particles judged by a case's metrics (docs/external_codes.md)
+                  "score": "sphverify.external.score"}
 
 
 def _lazy_command(modname):
