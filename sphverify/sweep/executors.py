@@ -25,6 +25,12 @@ def execute_run(task: dict) -> xr.Dataset:
 
     config_json = json.dumps({"case": task["case"], **task["options"]}, sort_keys=True, default=str)
     try:
+        if task.get("runner"):  # another code's run, scored (sphverify.external.runners)
+            from sphverify.external.runners import execute
+
+            ds = execute(task)
+            ds.attrs.setdefault("error", "")
+            return ds
         case = load_case(task["case"])
         config = RunConfig.build(case, **task["options"])
         config_json = json.dumps(config.resolved(), sort_keys=True)
@@ -289,7 +295,8 @@ def run_study(study: Study, jobs: int | None = None, scheduler: str | None = Non
             result.ran.append(task["name"])
             bar.run_done(task["name"], ds)
 
-        tasks = [{"case": study.case_spec, "options": r.options, "name": r.name} for r in todo]
+        tasks = [{"case": study.case_spec, "options": r.options, "name": r.name,
+                  "runner": getattr(study.case, "runner", None)} for r in todo]
         if tasks:
             if scheduler is not None:
                 _run_on_dask(tasks, scheduler, on_result)

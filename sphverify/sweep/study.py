@@ -25,7 +25,8 @@ except ModuleNotFoundError:  # Python 3.10: the same parser as a package
 CLI_NAME = "sweep"
 
 
-STUDY_KEYS = ("case", "name", "description", "output", "fixed", "sweep", "combination", "convergence")
+STUDY_KEYS = ("case", "name", "description", "output", "fixed", "sweep", "combination", "convergence",
+              "runner")  # runner: another code makes the runs (sphverify.external.runners)
 
 
 CONVERGENCE_KEYS = ("metric", "against", "fit_range", "asymptotic_range", "order_tolerance", "floor_fraction",
@@ -118,6 +119,11 @@ def parse_study(data: dict, *, source="study", base_dir=".", default_name="study
         case = load_case(case_spec)
     except ConfigError as e:
         raise ConfigError(f"{source}: {e}") from None
+    runner = _optional_string(data, "runner", source)
+    if runner is not None:  # another code's runs: the runner's options (sphverify.external.runners)
+        from sphverify.external.runners import runner_case
+
+        case = runner_case(runner, case, source)
     name = _optional_string(data, "name", source) or default_name
     if not _SAFE_NAME.match(name):
         raise ConfigError(f"{source}: name: {name!r} must be letters, digits and _.+- only, starting with a letter, digit or _ (it names a folder)")
@@ -382,6 +388,12 @@ def plan_runs(study: Study, threads=None) -> list[PlannedRun]:
             raise ConfigError(f"{study.source}: points {names[name]} and {label} give the same run name {name}")
         names[name] = label
         try:
+            if getattr(study.case, "runner", None):  # another code's run (sphverify.external.runners)
+                from sphverify.external.runners import plan_config
+
+                runs.append(PlannedRun(name=name, point=point, options=options, config=plan_config(study.case, options),
+                                       case_spec=study.case_spec))
+                continue
             config = RunConfig.build(study.case, **options)
             if callable(threads):  # threads_per_run: a function of the run's config
                 options["threads"] = threads(config)
