@@ -14,9 +14,10 @@ What it does, in order (all options are checked before any of it):
    time from ``--re`` / ``--t-end``, one thread, output only at t = 0 and at the end (PySPH
    always writes the final time). A short run first warms PySPH's compile cache; the measured
    run's log is checked for compilation and the result recorded as ``peer_cache_warm``.
-3. The final particles are read with PySPH's own loader (``pysph.solver.utils.load``) in the
-   peer venv and dumped to .npz; the error is computed here with the one formula of the case,
-   ``TaylorGreen.velocity_error_l1``.
+3. The output folder is read with PySPH's own loader (``pysph.solver.utils.load``, in the
+   peer venv) into the particle format and scored by the case, as ``sphverify score`` does
+   (``sphverify.external``: ``pysph.convert_folder``, ``score.score``); the error is the
+   scored run's ``velocity_error_l1`` at t_end, the case's one formula.
 4. Ours runs through the sphverify CLI as a subprocess (``--ours``, one option string per
    configuration), once short to warm Numba's cache, then measured.
 5. For each of our runs the peer's cost at the same error is found by log-log interpolation
@@ -73,7 +74,7 @@ DEFAULT_WORK = Path(".cache/peer/work")
 DEFAULT_NX = (30, 40, 50)
 # PySPH's example hard-codes L = 1, U = 1 on the box [0, L]^2 with u = -U e^{bt} cos 2pi x
 # sin 2pi y, v = U e^{bt} sin 2pi x cos 2pi y (read from its source): the same domain, origin
-# and signs as sphverify's case. map_peer_state scales by L and U anyway, so a change of the
+# and signs as sphverify's case. peer_attributes gives the scales by L and U anyway, so a change of the
 # case's L or U stays correct.
 PYSPH_L = 1.0
 PYSPH_U = 1.0
@@ -97,11 +98,6 @@ BIG_PFREQ = 10**9  # PySPH writes t = 0 and the final time regardless of --pfreq
 # __main__ also runs its post_process, which plots with matplotlib: analysis, not the solver,
 # and not installed)
 PEER_RUN = "import sys\nfrom pysph.examples.taylor_green import TaylorGreen\nTaylorGreen().run(sys.argv[1:])\n"
-PEER_DUMP = """import sys, numpy as np
-from pysph.solver.utils import load
-d = load(sys.argv[1]); f = d['arrays']['fluid']; s = d['solver_data']
-np.savez(sys.argv[2], x=f.x, y=f.y, u=f.u, v=f.v, t=s['t'], dt=s['dt'], count=s['count'])
-"""
 
 
 def _timed_run(cmd, env):
@@ -121,22 +117,23 @@ class PeerError(Exception):
 # The error and the interpolation (pure functions, tested without PySPH)
 
 
-def map_peer_state(x, y, u, v, t):
-    """PySPH's (x, y, u, v, t) in the case's units: positions by L, velocity by U, time by L/U."""
+def peer_attributes(nx, re_) -> dict:
+    """The particle-format attributes of a run of PySPH's Taylor-Green example: the case, its
+    parameters and PySPH's units (the case's L and L/U in PySPH's, which are L = U = 1)."""
     from sphverify.cases.taylor_green import CASE
 
-    ls, us = CASE.L / PYSPH_L, CASE.U / PYSPH_U
-    pos = np.column_stack([np.asarray(x, float), np.asarray(y, float)]) * ls
-    vel = np.column_stack([np.asarray(u, float), np.asarray(v, float)]) * us
-    return pos, vel, float(t) * ls / us
+    return {"case": "taylor-green", "scheme": "edac", "resolution": int(nx), "hdx": 1.0, "kernel": "quintic-spline",
+            "re": float(re_), "mach": 0.1, "reference": "none",  # its c0 = 10 U
+            "length_scale": PYSPH_L / CASE.L, "time_scale": (PYSPH_L / PYSPH_U) / (CASE.L / CASE.U)}
 
 
-def peer_velocity_error(x, y, u, v, t, re) -> float:
-    """The case's own metric (``TaylorGreen.velocity_error_l1``) of a PySPH state."""
-    from sphverify.cases.taylor_green import CASE
+def score_peer_run(run, nx, re_):
+    """A PySPH Taylor-Green run (a ``ParticleRun``) scored by the case: the run dataset."""
+    from sphverify.cases import load_case
+    from sphverify.external.score import score
 
-    pos, vel, t = map_peer_state(x, y, u, v, t)
-    return CASE.velocity_error_l1(pos, vel, t, re)
+    run.attrs.update(peer_attributes(nx, re_))
+    return score(run, load_case("taylor-green"))
 
 
 def loglog_interpolate(errors, costs, target):
@@ -396,21 +393,19 @@ def run_peer(venv: Path, nx, t_end, re_, work: Path, warm=True, log=print) -> di
     m = re.search(r"nfluid\s*=\s*(\d+),\s*dt\s*=\s*([0-9.eE+-]+)", r.stdout)
     n_fluid = int(m.group(1)) if m else -1
     compiled = "Compiling code" in text
-    final = _final_output(outdir)
-    dump = outdir / "final_state.npz"
-    d = subprocess.run([str(_python(venv)), "-c", PEER_DUMP, str(final), str(dump)], capture_output=True, text=True,
-                       env=env)
-    if d.returncode != 0:
-        raise PeerError(f"reading PySPH's output {final} failed: {_last_line(d.stderr)}")
-    with np.load(dump) as z:
-        state = {k: z[k] for k in z.files}
-    if abs(float(state["t"]) - t_end) > 1e-9 * max(1.0, t_end):
-        raise PeerError(f"PySPH's last output {final} is at t = {float(state['t'])}, not t_end = {t_end}")
-    err = peer_velocity_error(state["x"], state["y"], state["u"], state["v"], state["t"], re_)
-    n = int(state["x"].size)
+    from sphverify.external.pysph import convert_folder
+
+    _final_output(outdir)  # PySPH wrote something
+    run = convert_folder(outdir, venv=venv)
+    ds = score_peer_run(run, nx, re_)
+    t_last = float(ds["time"].values[-1])
+    if abs(t_last - t_end) > 1e-9 * max(1.0, t_end):
+        raise PeerError(f"PySPH's last output in {outdir} is at t = {t_last}, not t_end = {t_end}")
+    err = float(ds["velocity_error_l1"].values[-1])
+    n = int(ds.attrs["n_particles"])
     if n_fluid >= 0 and n_fluid != n:
         raise PeerError(f"PySPH nx {nx}: {n} particles in the output, {n_fluid} in its log")
-    rec = dict(nx=int(nx), n_particles=n, n_steps=int(state["count"]), dt=float(state["dt"]), error=err,
+    rec = dict(nx=int(nx), n_particles=n, n_steps=int(run.attrs["n_steps"]), dt=float(run.attrs["dt"]), error=err,
                solver_s=run_took, setup_s=setup_took, process_s=process_s, cache_warm=not compiled,
                load_before=load_before, load_after=load_after, command=shlex.join(cmd[:1] + ["-c", "<run example>"]
                                                                               + cmd[3:]))
@@ -528,7 +523,8 @@ def build_dataset(peer, ours, rows, opts: Options, version, commands, load_start
         ds[k] = ds[k].astype("int8")
     attrs = {
         "peer_cache_warm": "1: the measured PySPH run compiled nothing (its log has no 'Compiling code')",
-        "peer_error": "relative L1 vector velocity error at t_end, TaylorGreen.velocity_error_l1",
+        "peer_error": "relative L1 vector velocity error at t_end, TaylorGreen.velocity_error_l1 of the run "
+        "scored by sphverify.external.score",
         "ours_error": "the same metric of our run (its velocity_error_l1 at t_end)",
         "peer_solver_s": "PySPH's 'Run took' (its time loop)", "ours_solver_s": "run_time_s of our dataset",
         "peer_process_s": "whole process, subprocess start to end", "ours_process_s": "whole process, subprocess "

@@ -1,5 +1,5 @@
-"""The PySPH benchmark's pure parts (no PySPH needed): its error is the case's own metric and
-scores the exact solution 0, the equal-error interpolation is exact on a power law, and bad
+"""The PySPH benchmark's pure parts (no PySPH needed): its error is the case's own metric (the
+run scored by ``sphverify.external.score``) and scores the exact solution 0, the equal-error interpolation is exact on a power law, and bad
 options are refused before any work."""
 import math
 
@@ -8,25 +8,39 @@ import pytest
 
 from sphverify.cases.taylor_green import CASE
 from sphverify.config import ConfigError
-from sphverify.peer import DEFAULT_OURS, loglog_interpolate, parse_options, peer_velocity_error
+from sphverify.peer import DEFAULT_OURS, loglog_interpolate, parse_options, score_peer_run
 
 
-@pytest.mark.parametrize("t", [0.0, 0.7, 2.0])
-def test_exact_solution_scores_zero(t):
+def _peer_run(pos, vels, times):
+    from sphverify.external.format import ParticleRun
+
+    n = len(pos)
+    fields = {"x": np.tile(pos[:, 0], (len(times), 1)), "y": np.tile(pos[:, 1], (len(times), 1)),
+              "u": np.stack([v[:, 0] for v in vels]), "v": np.stack([v[:, 1] for v in vels]),
+              "m": np.full((len(times), n), 1.0 / n)}
+    return ParticleRun(np.array(times), fields, {"code_name": "PySPH", "code_version": "test"})
+
+
+def test_exact_solution_scores_zero():
+    """The benchmark's error is the scored run's: PySPH's exact state scores 0 at every time."""
     n = 37
     x, y = np.meshgrid((np.arange(n) + 0.5) / n, (np.arange(n) + 0.5) / n)
-    x, y = x.ravel(), y.ravel()
-    ue = CASE.exact_velocity(np.column_stack([x, y]), t, 100.0)
-    assert peer_velocity_error(x, y, ue[:, 0], ue[:, 1], t, 100.0) < 1e-14
+    pos = np.column_stack([x.ravel(), y.ravel()])
+    times = [0.0, 0.7, 2.0]
+    ds = score_peer_run(_peer_run(pos, [CASE.exact_velocity(pos, t, 100.0) for t in times], times), n, 100.0)
+    assert np.max(ds["velocity_error_l1"].values) < 1e-14
 
 
 def test_peer_error_is_the_case_metric():
+    n = 20
+    x, y = np.meshgrid((np.arange(n) + 0.5) / n, (np.arange(n) + 0.5) / n)
+    pos = np.column_stack([x.ravel(), y.ravel()])
     rng = np.random.default_rng(1)
-    pos = rng.random((200, 2))
-    vel = CASE.exact_velocity(pos, 1.0, 100.0) + 1e-3 * rng.standard_normal((200, 2))
+    vel = CASE.exact_velocity(pos, 1.0, 100.0) + 1e-3 * rng.standard_normal((n * n, 2))
     ue = CASE.exact_velocity(pos, 1.0, 100.0)
     expected = np.hypot(*(vel - ue).T).sum() / np.hypot(*ue.T).sum()
-    got = peer_velocity_error(pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1], 1.0, 100.0)
+    ds = score_peer_run(_peer_run(pos, [CASE.exact_velocity(pos, 0.0, 100.0), vel], [0.0, 1.0]), n, 100.0)
+    got = float(ds["velocity_error_l1"].values[-1])
     assert got == pytest.approx(expected, rel=1e-13)
     assert got == CASE.velocity_error_l1(pos, vel, 1.0, 100.0)
 
