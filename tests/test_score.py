@@ -220,3 +220,25 @@ def test_scales_convert_a_file_in_other_units(tmp_path):
     ds = score_cli(tmp_path / "si.nc", "elliptical-drop", tmp_path / "s.nc")
     assert back.attrs["length_scale"] == ls
     assert np.max(ds["semi_axis_error"].values) < 1e-12 and np.max(ds["velocity_error_l1"].values) < 1e-12
+
+
+def test_a_runner_study_takes_the_runner_s_options_and_refuses_ours(tmp_path):
+    from sphverify.config import ConfigError
+    from sphverify.sweep import parse_study, plan_runs
+
+    base = {"case": "taylor-green", "runner": "pysph", "fixed": {"t_end": 0.1, "re": 100.0},
+            "sweep": {"scheme": ["edac", "tvf"], "resolution": [16, 24]}}
+    study = parse_study(base, output=tmp_path / "s")
+    runs = plan_runs(study)
+    assert sorted(r.config.resolved()["scheme"] for r in runs) == ["edac", "edac", "tvf", "tvf"]
+    assert all(r.config.resolved()["code"] == "PySPH" and r.config.t_end == 0.1 for r in runs)
+    # PySPH's example fixes its speed of sound: Mach 0.1 whatever the study's default
+    assert runs[0].config.resolved()["case_params"]["mach"] == 0.1
+    with pytest.raises(ConfigError, match="scheme"):
+        parse_study({**base, "sweep": {"scheme": ["5"], "resolution": [16]}}, output=tmp_path / "t")
+    with pytest.raises(ConfigError, match="runner"):
+        parse_study({**base, "runner": "dualsphysics"}, output=tmp_path / "u")
+    with pytest.raises(ConfigError, match="viscosity"):
+        plan_runs(parse_study({**base, "fixed": {"viscosity": "mg"}}, output=tmp_path / "v"))
+    with pytest.raises(ConfigError, match="no PySPH example"):
+        parse_study({**base, "case": "hydrostatic"}, output=tmp_path / "w")

@@ -109,7 +109,9 @@ def convert_folder(folder: Path, venv=None) -> ParticleRun:
     if data["times"].size == 0:
         raise ParticleFormatError(f"{folder}: no PySPH output files (<name>_<step>.npz or .hdf5)")
     fields = {k: data[k] for k in ("x", "y", "u", "v", "p", "rho", "m") if k in data}
-    attrs = {"code_name": "PySPH", "code_version": str(data["version"]), "input_format": "pysph",
+    # who wrote the files (the code unless the command line says otherwise: PySPH's dump
+    # can hold any code's particles)
+    attrs = {"writer_code_name": "PySPH", "writer_code_version": str(data["version"]), "input_format": "pysph",
              "n_steps": int(data["counts"][-1]), "dt": float(data["dts"][-1])}
     return ParticleRun(times=data["times"], fields=fields, attrs=attrs, source=str(folder))
 

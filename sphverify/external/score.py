@@ -139,6 +139,8 @@ def code_labels(run: ParticleRun, cli: dict) -> dict:
             raise ParticleFormatError(f"--{key.replace('_', '-')}: {cli_v!r} differs from the input's attribute "
                                       f"{key} = {file_v!r}")
         value = cli_v if cli_v is not None else file_v
+        if value is None and key != "scheme":  # the program that wrote the files (a PySPH folder)
+            value = run.attrs.get(f"writer_{key}")
         if value is None or not str(value).strip():
             raise ParticleFormatError(f"{run.source or 'input'}: attribute {key} missing (give it in the file or as "
                                       f"--{key.replace('_', '-')}): a scored run names the code it judges")

@@ -166,6 +166,9 @@ def check_study_cost(study: Study, runs, allow_large: bool):
 
     total = 0
     for run in runs:
+        if getattr(study.case, "runner", None):  # another code's run: its cost is its own
+            total += 64_000 + (run.config.n_outputs + 1) * 40 * 8
+            continue
         label = ", ".join(f"{k}={v}" for k, v in run.point.items())
         cost = check_cost(study.case, run.config, allow_large=allow_large, where=f"{study.source}: run {label}")
         total += dataset_size_estimate(run.config, cost)
