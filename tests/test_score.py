@@ -242,3 +242,53 @@ def test_a_runner_study_takes_the_runner_s_options_and_refuses_ours(tmp_path):
         plan_runs(parse_study({**base, "fixed": {"viscosity": "mg"}}, output=tmp_path / "v"))
     with pytest.raises(ConfigError, match="no PySPH example"):
         parse_study({**base, "case": "hydrostatic"}, output=tmp_path / "w")
+
+
+def test_cross_code_page_puts_a_scored_code_beside_ours(tmp_path):
+    """Our particles scored as another code ("othercode") sit beside our own runs: the page
+    renders, and its rows of the two codes carry the same errors and the same observed order
+    (the same particles through the same formula)."""
+    from sphverify.external.score import score
+    from sphverify.io import write_dataset
+    from sphverify.report.crosscode import case_groups, comparison_rows, crosscode_section
+    from sphverify.report.data import load_study_data
+
+    ours_dir, theirs_dir = tmp_path / "studies" / "ours", tmp_path / "studies" / "theirs"
+    for res in (10, 12):
+        case, run, _ = our_run_with_particles("elliptical-drop", resolution=res, t_end=0.05, n_outputs=2)
+        ds_ours = score(run, case)  # our run's own numbers, code name "sphverify" ...
+        config = json.loads(ds_ours.attrs["config"])
+        config.pop("code")
+        ds_ours.attrs["config"] = json.dumps(config)  # ... as a run of ours records them (no code key)
+        write_dataset(ds_ours, ours_dir / "runs" / f"r{res}.nc")
+        run.attrs.update(code_name="othercode", code_version="9")
+        ds = score(run, case)
+        ds.attrs["run_time_s"] = 1.0 * res  # a cost to plot against
+        write_dataset(ds, theirs_dir / "runs" / f"r{res}.nc")
+    studies = [load_study_data(ours_dir), load_study_data(theirs_dir)]
+    assert set(case_groups(studies)) == {"elliptical-drop"}
+    rows = {r["code"]: r for r in comparison_rows(studies, "semi_axis_error")}
+    assert set(rows) == {"sphverify", "othercode"}
+    assert rows["sphverify"]["points"][0][:2] == rows["othercode"]["points"][0][:2]
+    assert rows["sphverify"]["order"] == pytest.approx(rows["othercode"]["order"], rel=1e-12)
+
+    class Writer:  # records what the page writes
+        def __init__(self):
+            self.items = []
+
+        def heading(self, text, level=1):
+            self.items.append(("heading", text))
+
+        def note(self, text):
+            self.items.append(("note", text))
+
+        def figure(self, fig, caption=""):
+            self.items.append(("figure", caption))
+
+        def table(self, t):
+            self.items.append(("table", t.title))
+
+    w = Writer()
+    crosscode_section(w, studies)
+    kinds = [k for k, _ in w.items]
+    assert kinds.count("figure") >= 3 and ("heading", "elliptical-drop: othercode, sphverify") in w.items

@@ -187,6 +187,9 @@ def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=
                 w.note(f"no study folder under {reports_dir / 'studies'} (run `sphverify sweep studies/NAME.toml`).")
             for s in studies:
                 _section(w, f"Study {s.name} ({s.case or 'unknown case'})", study_section, s, strict=strict)
+            from .crosscode import crosscode_section  # another code's runs beside ours
+
+            _section(w, "Cross-code comparison", crosscode_section, studies, strict=strict)
             _section(w, "CI thresholds", thresholds_section, by_file, t_errors, strict=strict)
             if found.consistency:
                 _section(w, "Operator consistency", consistency_section, found.consistency, strict=strict)

@@ -1,0 +1,185 @@
+"""The report's cross-code page: per case that another code's scored runs reach (studies with a
+runner, or runs of ``sphverify score``), our schemes and theirs on one figure per metric (error
+against resolution and against the time loop's cost), the table of their errors at equal
+resolution and equal cost, and the verdict rows of each code's studies.
+
+Nothing new is measured: the runs are the studies' own; the only computation is the log-log
+slope of each line (the observed order over all its points) and the log-log interpolation of
+an error at another line's cost (``sphverify.peer.loglog_interpolate``).
+"""
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+
+import numpy as np
+
+from .layout import Table
+
+OURS = "sphverify"
+COST = "run_time_s"
+
+
+def run_code(run) -> str:
+    """The code a run is of: the scored code's name, else ours."""
+    return str(run.config.get("code") or OURS)
+
+
+def lines_of(study) -> dict:
+    """The study's ok runs in lines of equal configuration but resolution: (code, label) ->
+    runs sorted by resolution; the label names the code, the study and the other axes."""
+    out = defaultdict(list)
+    others = [a for a in study.axes if a != "resolution"]
+    for r in study.ok_runs():
+        if "resolution" not in r.config:
+            continue
+        code = run_code(r)
+        parts = [f"{a}={r.point.get(a, r.config.get(a))}" for a in others]
+        if "scheme" not in study.axes:
+            parts.insert(0, f"scheme={r.config.get('scheme')}")
+        out[(code, f"{code}: {', '.join(parts)} [{study.name}]")].append(r)
+    return {k: sorted(v, key=lambda r: float(r.config["resolution"])) for k, v in out.items()}
+
+
+def metric_value(run, metric):
+    """A run's value of ``metric``: its final value, or its scalar summary; None if absent."""
+    for key in (f"final_{metric}", metric):
+        v = run.scalars.get(key)
+        if v is not None and math.isfinite(v):
+            return float(v)
+    return None
+
+
+def slope(xs, ys) -> float:
+    """Least-squares slope of -log y against log x (an observed order), NaN below two points."""
+    ok = [(x, y) for x, y in zip(xs, ys) if x and y and x > 0 and y > 0]
+    if len(ok) < 2:
+        return math.nan
+    x, y = np.log([p[0] for p in ok]), np.log([p[1] for p in ok])
+    return float(-np.polyfit(x, y, 1)[0])
+
+
+def case_groups(studies) -> dict:
+    """Case name -> its studies, for the cases with runs of another code."""
+    by_case = defaultdict(list)
+    for s in studies:
+        if s.case:
+            by_case[s.case].append(s)
+    return {case: ss for case, ss in by_case.items()
+            if any(run_code(r) != OURS for s in ss for r in s.ok_runs())}
+
+
+def metrics_of(case_obj, studies) -> list:
+    wanted = list(getattr(case_obj, "report_metrics", ()) or getattr(case_obj, "expected_order", {}))
+    return [m for m in wanted if any(metric_value(r, m) is not None for s in studies for r in s.ok_runs())]
+
+
+def comparison_rows(studies, metric) -> list:
+    """Per line: code, label, (resolution: error) points, observed slope, and per other code's
+    line the error interpolated at this line's finest run's cost."""
+    lines = {}
+    for s in studies:
+        lines.update(lines_of(s))
+    rows = []
+    for (code, label), runs in lines.items():
+        pts = [(float(r.config["resolution"]), metric_value(r, metric), r.scalars.get(COST)) for r in runs]
+        pts = [p for p in pts if p[1] is not None]
+        if not pts:
+            continue
+        rows.append({"code": code, "label": label, "points": pts, "order": slope([p[0] for p in pts],
+                                                                                  [p[1] for p in pts])})
+    from sphverify.peer import loglog_interpolate
+
+    for row in rows:
+        res, err, cost = row["points"][-1]
+        row["at_cost"] = {}
+        for other in rows:
+            if other["code"] == row["code"] or cost is None or not math.isfinite(cost):
+                continue
+            c = [p[2] for p in other["points"]]
+            e = [p[1] for p in other["points"]]
+            if len(c) < 2 or not all(v and math.isfinite(v) and v > 0 for v in c + e):
+                continue
+            try:
+                value, extrapolated, _ = loglog_interpolate(c, e, cost)
+            except ValueError:
+                continue
+            row["at_cost"][other["label"]] = (value, extrapolated)
+    return rows
+
+
+def crosscode_section(w, studies, verdicts=None):
+    """The page (nothing when no case has another code's runs)."""
+    groups = case_groups(studies)
+    w.heading("Cross-code comparison", 1)
+    if not groups:
+        w.note("no scored runs of another code (a study with runner = \"pysph\", or sphverify score into a study "
+               "folder); see docs/external_codes.md")
+        return
+    from sphverify.verdicts import study_rows
+
+    for case, ss in sorted(groups.items()):
+        case_obj = ss[0].case_object
+        w.heading(f"{case}: {', '.join(sorted({run_code(r) for s in ss for r in s.ok_runs()}))}", 2)
+        for metric in metrics_of(case_obj, ss):
+            fig = crosscode_figure(case, ss, metric, case_obj)
+            w.figure(fig, f"{case}: {metric} of each code's runs against resolution and against the time loop's "
+                          "wall time (solid: sphverify, dashed: other codes)")
+            import matplotlib.pyplot as plt
+
+            plt.close(fig)
+            rows = comparison_rows(ss, metric)
+            w.table(Table(["code", "line", "resolution: error", "observed order (log-log slope, all points)",
+                           "finest run's cost s", "other code's error at that cost"],
+                          [[r["code"], r["label"], ", ".join(f"{int(p[0])}: {p[1]:.3g}" for p in r["points"]),
+                            f"{r['order']:.2f}", _g(r["points"][-1][2]),
+                            "; ".join(f"{k}: {v:.3g}{' (extrapolated)' if x else ''}"
+                                      for k, (v, x) in r["at_cost"].items()) or "-"] for r in rows],
+                          title=f"{case}, {metric}: errors at equal resolution and equal cost"))
+        rows = []
+        for s in ss:
+            code = ", ".join(sorted({run_code(r) for r in s.ok_runs()})) or "?"
+            for v in study_rows(s.path):
+                rows.append([code, s.name, *v.as_list()])
+        if rows:
+            w.table(Table(["code", "study", "claim", "expected", "observed", "verdict", "source"], rows,
+                          title=f"{case}: the verdict rows of each code's studies",
+                          row_status=[{"PASS": "pass", "FAIL": "fail"}.get(r[5], "warn") for r in rows]))
+
+
+def _g(v):
+    return "-" if v is None or not math.isfinite(v) else f"{v:.3g}"
+
+
+def crosscode_figure(case, studies, metric, case_obj=None):
+    from .figures import new_figure, tidy_log_axes
+
+    fig = new_figure(f"{case}: {metric}, sphverify and other codes", "error against resolution and against cost")
+    ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    lines = {}
+    for s in studies:
+        lines.update(lines_of(s))
+    colors = iter(f"C{k}" for k in range(100))
+    for (code, label), runs in lines.items():
+        pts = [(float(r.config["resolution"]), metric_value(r, metric), r.scalars.get(COST)) for r in runs]
+        pts = [p for p in pts if p[1] is not None and p[1] > 0]
+        if not pts:
+            continue
+        style = dict(color=next(colors), ls="-" if code == OURS else "--", marker="o" if code == OURS else "s")
+        ax1.plot([p[0] for p in pts], [p[1] for p in pts], label=f"{label} (order {slope(*zip(*[p[:2] for p in pts])):.2f})",
+                 **style)
+        costed = [p for p in pts if p[2] is not None and math.isfinite(p[2]) and p[2] > 0]
+        if costed:
+            ax2.plot([p[2] for p in costed], [p[1] for p in costed], label=label, **style)
+    for ax, xlabel in ((ax1, "resolution (particles per unit length)"), (ax2, "time loop wall time (s)")):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        tidy_log_axes(ax)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(metric)
+        ax.grid(True, which="both", alpha=0.3)
+    ax1.set_title("error against resolution")
+    ax2.set_title("error against cost")
+    ax1.legend(fontsize=6)
+    ax2.legend(fontsize=6)
+    return fig
