@@ -13,7 +13,8 @@ export SPHVERIFY_CACHE_DIR ?= $(CURDIR)/.cache/generated
 STUDIES     := taylor_green_quick taylor_green taylor_green_path_quick oscillating_drop oscillating_drop_viscous \
                hydrostatic standing_wave
 # production-resolution studies of `make verify` (also in the report when present)
-VERIFY_STUDIES := taylor_green_path
+# (pysph_*: PySPH's own examples, installed into .cache/peer/venv on first use; docs/external_codes.md)
+VERIFY_STUDIES := taylor_green_path elliptical_drop pysph_elliptical_drop pysph_taylor_green
 STUDY_DATA  := $(STUDIES:%=reports/studies/%/combined.nc)
 CONSISTENCY := reports/consistency/consistency.nc
 
