@@ -188,6 +188,10 @@ def test_bad_inputs_stop_with_one_line_before_any_work(tmp_path, capsys):
     wide = ParticleRun(run.times, {**run.fields, "x": 2 * run.fields["x"]}, run.attrs)
     _fails(capsys, ["score", str(write_particles(wide, tmp_path / "wide.nc")), "--case", "taylor-green", "--out",
                     str(out)], "periodic box")
+    # another flow or other units: speeds 10 times the case's at t = 0
+    fast = ParticleRun(run.times, {**run.fields, "u": 10 * run.fields["u"], "v": 10 * run.fields["v"]}, run.attrs)
+    _fails(capsys, ["score", str(write_particles(fast, tmp_path / "fast.nc")), "--case", "taylor-green", "--out",
+                    str(out)], "largest speed", "--time-scale")
     # another case
     _fails(capsys, ["score", str(good), "--case", "elliptical-drop", "--out", str(out)], "taylor-green")
     # time ranges the case cannot judge

@@ -172,6 +172,14 @@ def check_domain(run: ParticleRun, case, config, setup):
             raise ParticleFormatError(f"{where}: {name} spans [{c.min():.4g}, {c.max():.4g}], outside the case "
                                       f"{case.name}'s periodic box [{lo[k]:g}, {hi[k]:g}] (in the case's units; "
                                       "a file in other units gives length_scale)")
+    if run.times[0] == 0.0 and "u" in run.fields and "v" in run.fields:
+        # the case's initial flow: a speed off by more than a factor 2 is another flow or other units
+        theirs = float(np.max(np.hypot(run.fields["u"][0], run.fields["v"][0])))
+        mine = float(np.max(np.hypot(*np.asarray(setup.particles.vel).T)))
+        if mine > 0 and not 0.5 <= theirs / mine <= 2.0:
+            raise ParticleFormatError(f"{where}: at t = 0 the largest speed is {theirs:.4g}, the case {case.name}'s "
+                                      f"initial flow has {mine:.4g} (in the case's units; a file in other units "
+                                      "gives time_scale / length_scale, --time-scale / --length-scale)")
     if run.times[0] == 0.0:
         ours = setup.particles.pos
         for k, name in enumerate(("x", "y")):
@@ -387,6 +395,10 @@ def _parser(case=None):
     for key in CODE_ATTRS:
         p.add_argument("--" + key.replace("_", "-"), dest=key, default=None,
                        help=f"{key.replace('_', ' ')} (when the input does not say)")
+    for key in ("length_scale", "time_scale", "density_scale"):
+        p.add_argument("--" + key.replace("_", "-"), dest=key, default=None, type=float, metavar="FLOAT",
+                       help=f"the case's unit of {key.split('_')[0]} in the input's units (when the input does not "
+                       "say; default 1)")
     for o in RUN_OPTIONS:
         if o.name in ("resolution", "hdx", "t_end"):
             from sphverify.config import Option
@@ -436,6 +448,12 @@ def cli_main(argv) -> int:
                                      inputs=[*inputs, out])
     cli = {k: v for k, v in vars(args).items() if v is not None}
     run = read_input(inp, args.format, case=case)
+    for key in ("length_scale", "time_scale", "density_scale"):
+        if key in cli:
+            if key in run.attrs and float(run.attrs[key]) != cli[key]:
+                raise ConfigError(f"--{key.replace('_', '-')}: {cli[key]!r} differs from the input's attribute "
+                                  f"{key} = {run.attrs[key]!r}")
+            run.attrs[key] = cli[key]
     ds = score(run, case, cli, input_path=inp)
     if particles_out is not None:
         write_particles(run, particles_out, case)
