@@ -93,7 +93,8 @@ def test_pysph_taylor_green_l1_is_the_case_formula_on_pysph_s_loader(venv, tmp_p
 
 def test_pysph_elliptical_drop_runs_through_the_case(venv, tmp_path):
     """PySPH's elliptical drop at nx 10: scored in units R, 1/A0; its semi-axis within 5 % of R
-    of the ellipse ODE at A0 t = 0.76 (measured 0.02 at nx 10, 0.0095 at nx 20)."""
+    of the ellipse ODE at A0 t = 0.76 (measured 0.0137 at nx 10, 0.0095 at nx 20 in
+    studies/pysph_elliptical_drop.toml; the bound is 3.6 times the measured value)."""
     from sphverify.external.pysph import run_and_score
 
     ds = run_and_score("elliptical-drop", {"scheme": "wcsph", "resolution": 10, "t_end": 0.76, "n_outputs": 2},
