@@ -5,7 +5,8 @@ resolution and equal cost, and the verdict rows of each code's studies.
 
 Nothing new is measured: the runs are the studies' own; the only computation is the log-log
 slope of each line (the observed order over all its points) and the log-log interpolation of
-an error at another line's cost (``sphverify.peer.loglog_interpolate``).
+an error at another line's cost (``sphverify.peer.loglog_interpolate``, between measured costs
+only: no extrapolation).
 """
 from __future__ import annotations
 
@@ -100,11 +101,14 @@ def comparison_rows(studies, metric) -> list:
             e = [p[1] for p in other["points"]]
             if len(c) < 2 or not all(v and math.isfinite(v) and v > 0 for v in c + e):
                 continue
+            if not min(c) <= cost <= max(c):  # no extrapolation: a power law of two noisy costs can say anything
+                row["at_cost"][other["label"]] = (math.nan, f"outside its costs {min(c):.3g}-{max(c):.3g} s")
+                continue
             try:
                 value, extrapolated, _ = loglog_interpolate(c, e, cost)
             except ValueError:
                 continue
-            row["at_cost"][other["label"]] = (value, extrapolated)
+            row["at_cost"][other["label"]] = (value, "")
     return rows
 
 
@@ -133,8 +137,8 @@ def crosscode_section(w, studies, verdicts=None):
                            "finest run's cost s", "other code's error at that cost"],
                           [[r["code"], r["label"], ", ".join(f"{int(p[0])}: {p[1]:.3g}" for p in r["points"]),
                             f"{r['order']:.2f}", _g(r["points"][-1][2]),
-                            "; ".join(f"{k}: {v:.3g}{' (extrapolated)' if x else ''}"
-                                      for k, (v, x) in r["at_cost"].items()) or "-"] for r in rows],
+                            "; ".join(f"{k}: {x or format(v, '.3g')}" for k, (v, x) in r["at_cost"].items()) or "-"]
+                           for r in rows],
                           title=f"{case}, {metric}: errors at equal resolution and equal cost"))
         rows = []
         for s in ss:
