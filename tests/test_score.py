@@ -296,3 +296,35 @@ def test_cross_code_page_puts_a_scored_code_beside_ours(tmp_path):
     crosscode_section(w, studies)
     kinds = [k for k, _ in w.items]
     assert kinds.count("figure") >= 3 and ("heading", "elliptical-drop: othercode, sphverify") in w.items
+
+
+def test_a_study_of_files_scores_each_and_reuses_it(tmp_path):
+    """``runner = "files"``: each point names a particle file; the sweep scores them into run
+    files (the same numbers as ``score``), a second sweep reuses them, a missing file is
+    refused when the study is planned."""
+    from sphverify.config import ConfigError
+    from sphverify.external.score import score
+    from sphverify.sweep import parse_study, plan_runs, run_study
+
+    expected = {}
+    for res in (10, 12):
+        case, run, _ = our_run_with_particles("elliptical-drop", resolution=res, t_end=0.05, n_outputs=2)
+        run.attrs.update(code_name="othercode", code_version="3", scheme="x")
+        write_particles(run, tmp_path / f"p{res}.nc", case)
+        expected[res] = score(run, case)["semi_axis_error"].values[-1]
+    data = {"case": "elliptical-drop", "runner": "files", "fixed": {"code_name": "othercode", "scheme": "x"},
+            "combination": [{"input": f"p{res}.nc", "resolution": res} for res in (10, 12)]}
+    study = parse_study(data, base_dir=tmp_path, output=tmp_path / "study")
+    result = run_study(study, progress=False)
+    assert result.failed == [] and len(result.ran) == 2
+    c = result.combined
+    got = sorted(float(v) for v in c["final_semi_axis_error"].values.ravel() if np.isfinite(v))
+    assert got == sorted(float(v) for v in expected.values())
+    assert all(json.loads(s)["code"] == "othercode" for s in c["config"].values.ravel() if s)
+    again = run_study(parse_study(data, base_dir=tmp_path, output=tmp_path / "study"), progress=False)
+    assert again.ran == [] and len(again.skipped) == 2
+    with pytest.raises(ConfigError, match="does not exist"):
+        plan_runs(parse_study({**data, "combination": [{"input": "nope.nc", "resolution": 10}]}, base_dir=tmp_path,
+                              output=tmp_path / "s2"))
+    with pytest.raises(ConfigError, match="code_name"):
+        plan_runs(parse_study({**data, "fixed": {"scheme": "x"}}, base_dir=tmp_path, output=tmp_path / "s3"))

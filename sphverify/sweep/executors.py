@@ -296,7 +296,8 @@ def run_study(study: Study, jobs: int | None = None, scheduler: str | None = Non
             bar.run_done(task["name"], ds)
 
         tasks = [{"case": study.case_spec, "options": r.options, "name": r.name,
-                  "runner": getattr(study.case, "runner", None)} for r in todo]
+                  "runner": getattr(study.case, "runner", None),
+                  "study_dir": getattr(study.case, "study_dir", None)} for r in todo]
         if tasks:
             if scheduler is not None:
                 _run_on_dask(tasks, scheduler, on_result)

@@ -123,7 +123,7 @@ def parse_study(data: dict, *, source="study", base_dir=".", default_name="study
     if runner is not None:  # another code's runs: the runner's options (sphverify.external.runners)
         from sphverify.external.runners import runner_case
 
-        case = runner_case(runner, case, source)
+        case = runner_case(runner, case, source, base_dir)
     name = _optional_string(data, "name", source) or default_name
     if not _SAFE_NAME.match(name):
         raise ConfigError(f"{source}: name: {name!r} must be letters, digits and _.+- only, starting with a letter, digit or _ (it names a folder)")
