@@ -105,6 +105,9 @@ def resolve_config(run: ParticleRun, case, cli: dict) -> RunConfig:
             raise ParticleFormatError(f"{flag}: {cli_v!r} differs from the input's attribute {o.name} = {file_v!r}")
         if have_file or have_cli:
             values[o.name] = cli_v if have_cli else file_v
+    if case.name == "taylor-green" and "reference" not in values:
+        # the weakly-compressible reference is our linear-EOS flow: asked for, not assumed
+        values["reference"] = "none"
     need = [*REQUIRED_PARAMETERS.get(case.name, ()), "resolution"]
     if case.name == "taylor-green" and values.get("reference", "weakly-compressible") == "none":
         need.remove("mach")  # the Mach number only sets the weakly-compressible reference
@@ -337,6 +340,10 @@ def score(run: ParticleRun, case, cli: dict | None = None, input_path=None):
                               "scored run cannot give") for name, fs in sorted(needs.items())}
     for name, what in CODE_TERMS.items():
         missing_metrics[name] = f"needs {what}, which the particle format does not carry"
+    if case.name == "taylor-green" and config.reference == "none":
+        for name in ("discretisation_error_l1", "compressibility_error_l1"):
+            missing_metrics[name] = ("needs --reference weakly-compressible (the weakly-compressible flow of our "
+                                     "linear equation of state at the run's Mach number; not assumed for another code)")
     attrs = run.attrs
     resolved = {"case": case.name, **config.options, "case_params": dict(config.case_params)}
     resolved.update(scheme=labels["scheme"], code=labels["code_name"], code_version=labels["code_version"],
