@@ -328,3 +328,25 @@ def test_a_study_of_files_scores_each_and_reuses_it(tmp_path):
                               output=tmp_path / "s2"))
     with pytest.raises(ConfigError, match="code_name"):
         plan_runs(parse_study({**data, "fixed": {"scheme": "x"}}, base_dir=tmp_path, output=tmp_path / "s3"))
+
+
+def test_a_run_dataset_with_snapshots_is_scored_as_it_ran(tmp_path):
+    """``sphverify run --snapshots 3`` then ``sphverify score`` of that file: the metrics at the
+    snapshot times are the run's own (same particles, same formula); the mass is not in the
+    snapshots, so the kinetic energy is absent and says so."""
+    from sphverify.config import RunConfig
+    from sphverify.runner import run_case
+
+    case = load_case("taylor-green")
+    config = RunConfig.build(case, resolution=12, t_end=0.04, n_outputs=2, threads=1, snapshots=3, reference="none")
+    ran = run_case(case, config)
+    from sphverify.io import write_dataset
+
+    write_dataset(ran, tmp_path / "run.nc")
+    ds = score_cli(tmp_path / "run.nc", "taylor-green", tmp_path / "scored.nc")
+    assert ds["time"].values.tolist() == ran["time"].values.tolist()  # snapshots at every output here
+    np.testing.assert_allclose(ds["velocity_error_l1"].values, ran["velocity_error_l1"].values, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(ds["pressure_error_l1"].values, ran["pressure_error_l1"].values, rtol=1e-12,
+                               atol=1e-15)
+    assert "kinetic_energy" not in ds and "needs m" in json.loads(ds.attrs["missing_metrics"])["kinetic_energy"]
+    assert ds.attrs["scored_code"] == "sphverify" and ds.attrs["scheme"] == "5"

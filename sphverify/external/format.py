@@ -158,6 +158,8 @@ def read_particles_netcdf(path) -> ParticleRun:
             ds = ds.load()
     except Exception as e:
         raise ParticleFormatError(f"{path}: not a readable netCDF file ({type(e).__name__})") from None
+    if "snapshot" in ds.dims and "particle" in ds.dims and "time" in ds.dims and "snapshot_time" in ds.variables:
+        return _from_run_dataset(ds, path)
     if "time" not in ds.dims or "particle" not in ds.dims:
         raise ParticleFormatError(f"{path}: needs dimensions time and particle (has {', '.join(map(str, ds.dims))})")
     fields = {}
@@ -205,3 +207,19 @@ def check_structure(run: ParticleRun):
     for name in ("m", "V", "rho"):
         if name in run.fields and np.any(run.fields[name] <= 0):
             raise ParticleFormatError(f"{where}: field {name}: values <= 0 ({FIELDS[name][0]} must be positive)")
+
+
+def _from_run_dataset(ds, path) -> ParticleRun:
+    """The particle snapshots of a ``sphverify run --snapshots N`` dataset (x, y, u, v,
+    pressure, rho; no mass: the metrics that need it are left out), with its case, scheme,
+    resolution, h/dx and case parameters from its configuration."""
+    fields = {name: np.asarray(ds[var].transpose("snapshot", "particle").values, float) for name, var in
+              (("x", "x"), ("y", "y"), ("u", "u"), ("v", "v"), ("p", "pressure"), ("rho", "rho")) if var in ds}
+    config = json.loads(ds.attrs.get("config", "{}") or "{}")
+    attrs = {"case": ds.attrs.get("case"), "code_name": "sphverify", "code_version": ds.attrs.get("sphverify_version"),
+             "scheme": str(ds.attrs.get("scheme")), "resolution": int(ds.attrs.get("resolution")),
+             "hdx": float(ds.attrs.get("hdx")), "kernel": ds.attrs.get("kernel"), "run_time_s": ds.attrs.get("run_time_s"),
+             "n_steps": ds.attrs.get("n_steps"), "dt": ds.attrs.get("dt"), **config.get("case_params", {}),
+             "converted_from": f"snapshots of the sphverify run dataset {path}"}
+    return ParticleRun(times=np.asarray(ds["snapshot_time"].values, float), fields=fields,
+                       attrs={k: v for k, v in attrs.items() if v is not None}, source=str(path))
