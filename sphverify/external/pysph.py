@@ -181,7 +181,6 @@ def run_and_score(case_name: str, options: dict, work: Path | None = None, venv=
                      process_time_s=cost["process_time_s"], code_command=cost["code_command"],
                      time_scale=spec["time_scale"], converted_from="PySPH output folder, pysph.solver.utils.load",
                      pysph_compiled=int(cost["compiled"]))
-    run.attrs["dt"] = run.attrs["dt"]  # in PySPH's units; to_case_units divides by time_scale
     if case_name == "taylor-green":
         run.attrs.update(re=float(re_), mach=spec["mach"])
     else:
