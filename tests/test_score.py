@@ -350,3 +350,31 @@ def test_a_run_dataset_with_snapshots_is_scored_as_it_ran(tmp_path):
                                atol=1e-15)
     assert "kinetic_energy" not in ds and "needs m" in json.loads(ds.attrs["missing_metrics"])["kinetic_energy"]
     assert ds.attrs["scored_code"] == "sphverify" and ds.attrs["scheme"] == "5"
+
+
+def test_dualsphysics_style_vtk_files_are_read(tmp_path, capsys):
+    """Legacy .vtk files in DualSPHysics' PartVTK naming (Idp, Vel, Rhop, Press, Mass; particles
+    in another order per file) with a ParaView .pvd for the times: the exact solution scores
+    exact; without the .pvd (DualSPHysics' VTK files carry no time) the input is refused."""
+    import meshio
+
+    run = exact_taylor_green()
+    n = run.n_particles
+    rng = np.random.default_rng(3)
+    entries = []
+    for k, t in enumerate(run.times):
+        order = rng.permutation(n)  # the code's own particle order, changing between files
+        f = {name: run.fields[name][k][order] for name in run.fields}
+        mesh = meshio.Mesh(np.column_stack([f["x"], f["y"], np.zeros(n)]), [("vertex", np.arange(n).reshape(-1, 1))],
+                           point_data={"Idp": order.astype(np.int32), "Vel": np.column_stack([f["u"], f["v"], np.zeros(n)]),
+                                       "Rhop": f["rho"], "Press": f["p"], "Mass": f["m"]})
+        mesh.write(tmp_path / f"PartFluid_{k:04d}.vtk")
+        entries.append(f'<DataSet timestep="{float(t)!r}" file="PartFluid_{k:04d}.vtk"/>')
+    (tmp_path / "particle_attrs.json").write_text(json.dumps(run.attrs))
+    _fails(capsys, ["score", str(tmp_path), "--case", "taylor-green", "--out", str(tmp_path.parent / "x.nc")],
+           "no time", ".pvd")
+    (tmp_path / "run.pvd").write_text('<VTKFile type="Collection"><Collection>' + "".join(entries)
+                                      + "</Collection></VTKFile>")
+    ds = score_cli(tmp_path, "taylor-green", tmp_path.parent / "scored.nc")
+    assert np.max(ds["velocity_error_l1"].values) < 1e-13 and np.max(ds["pressure_error_l1"].values) < 1e-13
+    assert "kinetic_energy" in ds and ds.sizes["time"] == len(run.times)

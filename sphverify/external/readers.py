@@ -184,7 +184,16 @@ def _pvd_times(pvd: Path) -> list[tuple[float, Path]]:
         raise ParticleFormatError(f"{pvd}: not a ParaView collection ({e})") from None
     out = []
     for ds in root.iter("DataSet"):
-        out.append((float(ds.get("timestep")), (pvd.parent / ds.get("file")).resolve()))
+        try:
+            t = float(ds.get("timestep"))
+        except (TypeError, ValueError):
+            raise ParticleFormatError(f"{pvd}: DataSet {ds.get('file')!r}: timestep {ds.get('timestep')!r} is not a "
+                                      "number") from None
+        if not ds.get("file") or not (pvd.parent / ds.get("file")).is_file():
+            raise ParticleFormatError(f"{pvd}: DataSet file {ds.get('file')!r} does not exist")
+        out.append((t, (pvd.parent / ds.get("file")).resolve()))
+    if not out:
+        raise ParticleFormatError(f"{pvd}: no DataSet entries")
     return out
 
 
