@@ -296,6 +296,10 @@ def test_cross_code_page_puts_a_scored_code_beside_ours(tmp_path):
     crosscode_section(w, studies)
     kinds = [k for k, _ in w.items]
     assert kinds.count("figure") >= 3 and ("heading", "elliptical-drop: othercode, sphverify") in w.items
+    from sphverify.report.crosscode import markdown
+
+    text = markdown(studies)
+    assert "### elliptical-drop, semi_axis_error" in text and "othercode: scheme=5 [theirs]" in text
 
 
 def test_a_study_of_files_scores_each_and_reuses_it(tmp_path):

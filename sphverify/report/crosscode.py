@@ -11,6 +11,7 @@ only: no extrapolation).
 from __future__ import annotations
 
 import math
+import sys
 from collections import defaultdict
 
 import numpy as np
@@ -187,3 +188,48 @@ def crosscode_figure(case, studies, metric, case_obj=None):
     ax1.legend(fontsize=6)
     ax2.legend(fontsize=6)
     return fig
+
+
+def markdown(studies) -> str:
+    """The page's tables as markdown: per case and metric each line's errors per resolution (and
+    cost), its slope and the other codes' error at its finest cost; then the verdict rows."""
+    from sphverify.verdicts import study_rows
+
+    out = []
+    for case, ss in sorted(case_groups(studies).items()):
+        for metric in metrics_of(ss[0].case_object, ss):
+            out += [f"\n### {case}, {metric} (final value)\n",
+                    "| code: line | resolution: error (time loop s) | log-log slope | other code's error at this line's "
+                    "finest cost |", "|---|---|---|---|"]
+            for r in comparison_rows(ss, metric):
+                pts = ", ".join(f"{int(p[0])}: {p[1]:.3g} ({_g(p[2])} s)" for p in r["points"])
+                at = "; ".join(f"{k}: {x or format(v, '.3g')}" for k, (v, x) in r["at_cost"].items()) or "-"
+                out.append(f"| {r['label']} | {pts} | {r['order']:.2f} | {at} |")
+        out.append(f"\n### {case}: verdict rows\n")
+        for s in ss:
+            out += [f"- [{s.name}] {v.claim}: expected {v.expected}; observed {v.observed}; **{v.verdict}**"
+                    for v in study_rows(s.path)]
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    """``python -m sphverify.report.crosscode [--reports DIR]``: the page's tables as markdown."""
+    import argparse
+    from pathlib import Path
+
+    from . import discover
+    from .data import load_study_data
+
+    p = argparse.ArgumentParser(prog="python -m sphverify.report.crosscode", allow_abbrev=False,
+                                description="The cross-code page's tables (markdown) of a reports folder.")
+    p.add_argument("--reports", default="reports", help="reports folder (default: reports)")
+    args = p.parse_args(argv)
+    if not Path(args.reports).is_dir():
+        print(f"sphverify: error: --reports: folder {args.reports!r} does not exist", file=sys.stderr)
+        return 2
+    print(markdown([load_study_data(d) for d in discover(Path(args.reports)).studies]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
