@@ -50,6 +50,7 @@ from sphverify.io import atomic_path, atomic_write
 from .common import DEFAULT_REPORTS, DEFAULT_THRESHOLDS, HTML_FILE, PDF_FILE, _style
 from .layout import ReportWriter, Table, display_path
 from .data import StudyData, load_study_data
+from .crosscode import crosscode_section  # another code's runs beside ours
 from .sections import (bench_section, consistency_section, stability_section, study_section, threshold_rows,
                        threshold_summary, thresholds_section, verdict_section, workprecision_section)
 
@@ -149,6 +150,7 @@ def _weights(studies, found) -> dict:
     w = {"Verdicts": 2.0}
     for s in studies:
         w[f"Study {s.name} ({s.case or 'unknown case'})"] = 2.0 + len(s.runs)
+    w["Cross-code comparison"] = 1.0
     w["CI thresholds"] = 1.0
     for flag, name, weight in ((found.consistency, "Operator consistency", 3.0),
                                (found.stability, "Time-step stability", 1.0),
@@ -237,6 +239,7 @@ def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=
             for s in studies:
                 _section(w, f"Study {s.name} ({s.case or 'unknown case'})", study_section, s, strict=strict,
                          progress=steps)
+            _section(w, "Cross-code comparison", crosscode_section, studies, strict=strict, progress=steps)
             _section(w, "CI thresholds", thresholds_section, by_file, t_errors, strict=strict, progress=steps)
             if found.consistency:
                 _section(w, "Operator consistency", consistency_section, found.consistency, strict=strict,
