@@ -182,8 +182,14 @@ def table(ds) -> str:
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m sphverify.bench", description=__doc__.split("\n")[0])
-    p.add_argument("--out", default="reports/bench/solver_bench.nc")
+    from sphverify.io import check_output
+
+    p = argparse.ArgumentParser(prog="python -m sphverify.bench", description=__doc__.split("\n")[0],
+                                allow_abbrev=False)
+    p.add_argument("--out", default="reports/bench/solver_bench.nc",
+                   help="output dataset (.nc); a benchmark dataset of sphverify's is replaced, any other file "
+                        "only with --overwrite")
+    p.add_argument("--overwrite", action="store_true", help="replace the output even if sphverify did not write it")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--resolutions", type=int, nargs="+", default=[100, 200])
     p.add_argument("--hdx", type=float, nargs="+", default=[1.3, 2.0])
@@ -192,6 +198,9 @@ def main(argv=None):
                    help="instead: time one step on 1 vs 2 threads from 256 to 40000 particles (the thread policy's "
                         "measurement, solver.threads) and write it here")
     a = p.parse_args(argv)
+    # before any timing: a regenerated benchmark replaces its own file only
+    check_output(a.crossover or a.out, "--crossover" if a.crossover else "--out", (".nc",), overwrite=a.overwrite,
+                 replace_own=True)
     if a.crossover:
         ds = thread_crossover()
         print(f"load average before {ds.attrs['loadavg_before']}, after {ds.attrs['loadavg_after']}")
@@ -205,4 +214,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    from sphverify.cli import guarded_main
+
+    sys.exit(guarded_main(main))

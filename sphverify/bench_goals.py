@@ -271,16 +271,24 @@ def table(ds) -> str:
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m sphverify.bench_goals", description=__doc__.split("\n")[0])
-    p.add_argument("--out", default="reports/bench/goals.nc")
-    p.add_argument("--resolution", type=int, default=80)
-    p.add_argument("--thread-resolution", type=int, default=100)
+    from sphverify.config import ConfigError
+    from sphverify.io import check_output
+
+    p = argparse.ArgumentParser(prog="python -m sphverify.bench_goals", description=__doc__.split("\n")[0],
+                                allow_abbrev=False)
+    p.add_argument("--out", default="reports/bench/goals.nc",
+                   help="output dataset (.nc); a benchmark dataset of sphverify's is replaced, any other file "
+                        "only with --overwrite")
+    p.add_argument("--overwrite", action="store_true", help="replace --out even if sphverify did not write it")
+    p.add_argument("--resolution", type=int, default=80, help="Taylor-Green resolution of the goals (16-400)")
+    p.add_argument("--thread-resolution", type=int, default=100, help="resolution of the thread timings (16-400)")
     a = p.parse_args(argv)
     for name, v in (("--resolution", a.resolution), ("--thread-resolution", a.thread_resolution)):
         if not 16 <= v <= 400:
-            p.error(f"{name}: must be in [16, 400], got {v}")
-    out_dir = os.path.dirname(os.path.abspath(a.out))
-    os.makedirs(out_dir, exist_ok=True)
+            raise ConfigError(f"{name}: {v} is out of range [16, 400]")
+    # before any of the minutes of benchmark: a regenerated benchmark replaces its own file only
+    check_output(a.out, "--out", (".nc",), overwrite=a.overwrite, replace_own=True)
+    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     ds = run_goals(a.resolution, a.thread_resolution)
     write_dataset(ds, a.out)
     print(table(ds))
@@ -288,4 +296,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    from sphverify.cli import guarded_main
+
+    sys.exit(guarded_main(main))

@@ -500,13 +500,40 @@ def _main(argv):
     cmd, rest = argv[0], argv[1:]
     if cmd not in commands:
         return _error(f"unknown command {cmd!r}; choose from {', '.join(commands)}")
+
+    def call():
+        args = rest
+        if cmd in OUTPUT_OPTIONS:
+            overwrite = OVERWRITE_FLAG in args
+            args = [a for a in args if a != OVERWRITE_FLAG]
+            check_command_outputs(cmd, args, overwrite)
+        return commands[cmd](args)
+
+    return _classified(call)
+
+
+def guarded_main(fn, argv=None) -> int:
+    """A module entry point (``python -m sphverify.bench_goals ...``) with the command line's
+    rules: no abbreviations, errors by meaning (one line and exit 2 for bad input)."""
+    from sphverify.progress import clear_kept
+
+    clear_kept()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        code = _classified(lambda: fn(argv))
+        sys.stdout.flush()
+        return code
+    except BrokenPipeError:
+        _quiet_stdout()
+        return EXIT_BROKEN_PIPE
+
+
+def _classified(call) -> int:
+    """Run ``call()`` under strict argparse and signal handling; its exceptions by meaning
+    (module docstring)."""
     try:
         with strict_argparse(), signals_as_interrupts():
-            if cmd in OUTPUT_OPTIONS:
-                overwrite = OVERWRITE_FLAG in rest
-                rest = [a for a in rest if a != OVERWRITE_FLAG]
-                check_command_outputs(cmd, rest, overwrite)
-            return int(commands[cmd](rest) or 0)
+            return int(call() or 0)
     except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM/SIGHUP (Terminated)
         return _interrupted(e)
     except BrokenPipeError:

@@ -80,16 +80,25 @@ def atomic_path(path, mode: int = 0o644):
         raise
 
 
-def atomic_write(path, data) -> Path:
-    """Write ``data`` (bytes or str) to ``path`` atomically (``atomic_path``)."""
+def atomic_write(path, data, *, record: bool = False) -> Path:
+    """Write ``data`` (bytes or str) to ``path`` atomically (``atomic_path``); ``record``: then
+    the sidecar record that marks it as sphverify's (``sphverify.ownership.record``)."""
     with atomic_path(path) as tmp:
         tmp.write_bytes(data if isinstance(data, bytes) else data.encode("utf-8"))
+    if record:
+        from sphverify.ownership import record as record_ownership
+
+        record_ownership(path)
     return Path(path)
 
 
 def atomic_savefig(fig, path, **kwargs) -> Path:
     """``fig.savefig`` to ``path`` atomically; the format comes from ``path``'s suffix."""
+    from sphverify.ownership import figure_metadata
+
     kwargs.setdefault("format", Path(path).suffix.lstrip(".") or "png")
+    # the provenance mark check_output recognises (sphverify.ownership)
+    kwargs["metadata"] = {**figure_metadata(kwargs["format"]), **(kwargs.get("metadata") or {})}
     with atomic_path(path) as tmp:
         fig.savefig(tmp, **kwargs)
     return Path(path)
@@ -150,31 +159,11 @@ def read_dataset(path) -> xr.Dataset:
 
 
 def written_by_sphverify(path) -> bool:
-    """Whether the existing file ``path`` is one sphverify writes: a netCDF dataset with the
-    ``written_by`` stamp or sphverify provenance, a matplotlib PNG, the report's HTML or PDF,
-    or the consistency claims table."""
-    path = Path(path)
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".nc":
-            import netCDF4
+    """Whether the existing file ``path`` is one sphverify wrote, by its provenance record
+    (``sphverify.ownership.is_ours``: metadata or a sidecar with its hash), never by content."""
+    from sphverify.ownership import is_ours
 
-            with netCDF4.Dataset(path) as d:
-                attrs = set(d.ncattrs())
-                return (WRITTEN_BY in attrs and d.getncattr(WRITTEN_BY) == WRITTEN_BY_VALUE) or \
-                    "sphverify_version" in attrs
-        head = path.read_bytes()[: 1 << 22] if suffix in (".pdf", ".html") else path.read_bytes()[:8192]
-    except Exception:  # unreadable, not netCDF: not ours
-        return False
-    if suffix == ".png":
-        return head.startswith(b"\x89PNG") and b"Matplotlib" in head
-    if suffix == ".pdf":
-        return head.startswith(b"%PDF") and b"sphverify" in head
-    if suffix == ".html":
-        return b"sphverify" in head
-    if suffix == ".md":
-        return b"Operator consistency study" in head or head.startswith(b"| claim |")
-    return False
+    return is_ours(path)
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -190,9 +179,9 @@ def check_output(path, option: str, suffixes=(".nc",), *, overwrite: bool = Fals
                  estimate_bytes: int = 0, replace_own: bool = False) -> Path:
     """Refuse, with one line naming ``option``, an output path that would fail or destroy
     something: empty, the wrong kind (suffix), a directory, an input of the same command, an
-    existing file sphverify did not write, an existing dataset without ``overwrite``
-    (``replace_own``: regenerated artefacts such as figures replace their own earlier
-    version), a folder that cannot be written, or less free space than ``estimate_bytes``.
+    existing file sphverify did not write (``sphverify.ownership``: by its provenance record)
+    or an existing dataset without ``overwrite`` (``replace_own``: regenerated artefacts such as
+    figures replace their own earlier version), a name too long for its temporary file, a folder that cannot be written, or less free space than ``estimate_bytes``.
     Creates nothing; returns the path."""
     text = os.fspath(path) if path is not None else ""
     if not str(text).strip():
@@ -205,14 +194,10 @@ def check_output(path, option: str, suffixes=(".nc",), *, overwrite: bool = Fals
     for src in inputs:
         if src is not None and _same_file(path, Path(src)):
             raise OutputError(f"{option}: {text!r} is also an input of this command; choose another output")
-    if path.exists() or path.is_symlink():
-        if not path.is_file():
-            raise OutputError(f"{option}: {text!r} exists and is not a regular file")
-        if not written_by_sphverify(path):
-            raise OutputError(f"{option}: {text!r} exists and was not written by sphverify; "
-                              "refusing to replace it (move it away or choose another path)")
-        if not (overwrite or replace_own):
-            raise OutputError(f"{option}: {text!r} exists; pass --overwrite to replace it")
+    from sphverify.ownership import check_name_length, check_replace
+
+    check_name_length(path, option)
+    check_replace(path, option, overwrite=overwrite, dataset=not replace_own)
     check_writable_folder(path.parent, option, estimate_bytes)
     return path
 

@@ -197,7 +197,42 @@ def _parser():
     p.add_argument("--out", default="reports/bench/peer.nc", help="output dataset (.nc)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.add_argument("--skip-warm", action="store_true", help="no warm-up runs (the cache state is still recorded)")
+    p.add_argument("--allow-large", action="store_true", help="run past the cost limits (ours and the peer's)")
     return p
+
+
+# PySPH's Taylor-Green example sets its fixed step from h0 = hdx L / nx (hdx 1), c0 = 10 U and
+# nu = U L / Re: dt = min(0.25 h0 / (c0 + U), 0.125 h0^2 / nu) (its source). Its cost per
+# particle-step is taken as ours at the same h/dx (config.US_PER_SLOT_PER_RHS, 2 RHS), an
+# order-of-magnitude estimate that serves the limits only.
+PEER_HDX = 1.0
+PEER_C0_OVER_U = 10.0
+
+
+def peer_cost(nx: int, t_end: float, re_: float) -> tuple[int, float]:
+    """(steps, single-thread hours) of one PySPH run at ``nx`` particles per side."""
+    from sphverify.config import US_PER_SLOT_PER_RHS
+
+    h0 = PEER_HDX * PYSPH_L / nx
+    dt = min(0.25 * h0 / (PEER_C0_OVER_U + 1.0) / PYSPH_U, 0.125 * h0 * h0 / (PYSPH_U * PYSPH_L / re_))
+    steps = int(math.ceil(t_end / dt))
+    width = int(1.25 * math.pi * (3.0 * PEER_HDX) ** 2) + 8  # quintic support 3h
+    hours = nx * nx * steps * 2 * width * US_PER_SLOT_PER_RHS * 1e-6 / 3600.0
+    return steps, hours
+
+
+def check_peer_cost(nx, t_end, re_, allow_large=False):
+    """Refuse, before PySPH is installed, a peer run past config.MAX_STEPS or MAX_HOURS."""
+    from sphverify.config import MAX_HOURS, MAX_STEPS, allow_large_from_env
+
+    if allow_large or allow_large_from_env():
+        return
+    for n in nx:
+        steps, hours = peer_cost(n, t_end, re_)
+        if steps > MAX_STEPS or hours > MAX_HOURS:
+            raise ConfigError(f"--nx {n} --t-end {t_end:g}: PySPH's run would take about {steps:,} steps, "
+                              f"{hours:.3g} h on one thread; above the limit of {MAX_STEPS:,} steps / {MAX_HOURS:g} h; "
+                              "pass --allow-large to run it anyway")
 
 
 def _number(text, name, kind, low, high):
@@ -228,7 +263,10 @@ def parse_options(argv) -> Options:
         raise ConfigError("--t-end: must be positive")
     re_ = _number(a.re, "--re", float, 1.0, 1e6)
     ours = tuple(a.ours) if a.ours else DEFAULT_OURS
-    ours_args = [_check_ours(spec, t_end, re_) for spec in ours]
+    check_peer_cost(nx, t_end, re_, a.allow_large)
+    ours_args = [_check_ours(spec, t_end, re_, a.allow_large) for spec in ours]
+    if a.allow_large:  # our runs then pass the same limits
+        ours_args = [args if "--allow-large" in args else [*args, "--allow-large"] for args in ours_args]
     for name, value in (("--peer-venv", a.peer_venv), ("--work", a.work)):
         if not str(value).strip():
             raise ConfigError(f"{name}: an empty path")
@@ -241,8 +279,9 @@ def parse_options(argv) -> Options:
                    out=out, overwrite=a.overwrite, skip_warm=a.skip_warm, ours_args=tuple(ours_args))
 
 
-def _check_ours(spec, t_end, re_):
-    """``spec`` split into arguments and checked by the CLI's own parser and RunConfig."""
+def _check_ours(spec, t_end, re_, allow_large=False):
+    """``spec`` split into arguments and checked as ``sphverify run`` checks them (the CLI's
+    own parser, RunConfig and the cost limits), before PySPH is installed."""
     from sphverify.cases import load_case
     from sphverify.cli import RUN_FLAGS, _run_parser
     from sphverify.config import RunConfig
@@ -266,8 +305,11 @@ def _check_ours(spec, t_end, re_):
     ns = parser.parse_args(["taylor-green", *args, "--out", "x.nc"])
     values = {k: v for k, v in vars(ns).items() if k not in RUN_FLAGS and v is not None}
     values.update(t_end=t_end, re=re_, threads=1)
+    from sphverify.config import check_cost
+
     try:
-        RunConfig.build(case, **values)
+        config = RunConfig.build(case, **values)
+        check_cost(case, config, allow_large=allow_large or ns.allow_large)
     except ConfigError as e:
         raise ConfigError(f"--ours: {spec!r}: {e}") from None
     return args

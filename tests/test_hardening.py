@@ -158,17 +158,167 @@ def test_existing_artefact_is_regenerated_but_a_dataset_needs_overwrite(tmp_path
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from sphverify.io import atomic_savefig
+
     fig = plt.figure()
-    fig.savefig(tmp_path / "f.png")
+    atomic_savefig(fig, tmp_path / "f.png")  # sphverify's figure: marked in its PNG text chunk
+    fig.savefig(tmp_path / "mine.png")  # the same figure saved by the user's own matplotlib call
     plt.close(fig)
     check_output(tmp_path / "f.png", "--figure", (".png",), replace_own=True)  # ours: replaced
-    (tmp_path / "g.png").write_bytes(b"\x89PNG not matplotlib")
-    with pytest.raises(OutputError, match="not written by sphverify"):
-        check_output(tmp_path / "g.png", "--figure", (".png",), replace_own=True)
+    for foreign in ("mine.png", "g.png"):
+        if foreign == "g.png":
+            (tmp_path / "g.png").write_bytes(b"\x89PNG not matplotlib")
+        with pytest.raises(OutputError, match="not written by sphverify"):
+            check_output(tmp_path / foreign, "--figure", (".png",), replace_own=True)
+        check_output(tmp_path / foreign, "--figure", (".png",), replace_own=True, overwrite=True)  # on request
     write_dataset(xr.Dataset({"a": ("t", [1.0])}), tmp_path / "d.nc")
     with pytest.raises(OutputError, match="pass --overwrite"):
         check_output(tmp_path / "d.nc", "--out")
     check_output(tmp_path / "d.nc", "--out", overwrite=True)
+
+
+# --------------------------------------------------------------------------------------------
+# ownership by provenance (sphverify.ownership), per file type and per writing command
+
+
+def _foreign_files(folder):
+    """Files a user made that look like sphverify's by content but carry no provenance mark:
+    a netCDF dataset (xarray's own writer), an HTML page mentioning sphverify, a matplotlib PNG
+    and PDF, a markdown table that starts like the claims table, a CSV like convergence.csv."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    xr.Dataset({"velocity_error_l1": ("t", [0.1, 0.2])}, attrs={"note": "my sphverify notes"}).to_netcdf(
+        folder / "notes.nc")
+    (folder / "notes.html").write_text("<html><head><title>sphverify notes</title></head><body>my notes on sphverify"
+                                       "</body></html>\n")
+    fig = plt.figure()
+    fig.savefig(folder / "thesis.png")
+    fig.savefig(folder / "thesis.pdf")
+    plt.close(fig)
+    (folder / "notes.md").write_text("| claim | my verdict |\n|---|---|\n| sphverify | fine |\n")
+    (folder / "convergence.csv").write_text("resolution,order\n16,2.0\n")
+    return {p.name: p.read_bytes() for p in folder.iterdir()}
+
+
+def test_ownership_is_decided_by_provenance_not_content(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sphverify.io import atomic_savefig, atomic_write
+    from sphverify.ownership import is_ours, sidecar_path
+
+    _foreign_files(tmp_path)
+    assert not any(is_ours(p) for p in tmp_path.iterdir())
+    ours = tmp_path / "ours"
+    ours.mkdir()
+    write_dataset(xr.Dataset({"a": ("t", [1.0])}), ours / "d.nc")
+    fig = plt.figure()
+    atomic_savefig(fig, ours / "f.png")
+    atomic_savefig(fig, ours / "f.pdf")
+    plt.close(fig)
+    atomic_write(ours / "t.md", "| claim | x |\n", record=True)
+    atomic_write(ours / "r.html", '<html><head><meta name="generator" content="sphverify 0"></head></html>',
+                 record=True)
+    atomic_write(ours / "plain.html", "<html>sphverify</html>", record=True)  # a record but no generator meta
+    assert [p.name for p in sorted(ours.iterdir()) if not p.name.startswith(".") and is_ours(p)] == \
+        ["d.nc", "f.pdf", "f.png", "r.html", "t.md"]
+    # edited by hand after sphverify wrote it: the user's now
+    (ours / "t.md").write_text("| claim | x |\nmy edit\n")
+    assert not is_ours(ours / "t.md") and sidecar_path(ours / "t.md").is_file()
+    # a sidecar copied beside another file of the same name does not transfer ownership
+    (ours / "r.html").write_text("<html><head><meta name=\"generator\" content=\"sphverify 0\"></head>mine</html>")
+    assert not is_ours(ours / "r.html")
+
+
+_TINY_STUDY = 'case = "taylor-green"\nname = "tiny"\n[fixed]\nt_end = 0.01\nn_outputs = 1\n[sweep]\nresolution = [16]\n'
+# (command, argv with F for the foreign file and TMP/ for the test folder, the foreign file)
+WRITERS = [
+    ("run", ["run", "taylor-green", "--resolution", "16", "--out", "F"], "notes.nc"),
+    ("report html", ["report", "--reports", "TMP/", "--out-html", "F"], "notes.html"),
+    ("report pdf", ["report", "--reports", "TMP/", "--out-pdf", "F"], "thesis.pdf"),
+    ("consistency table", ["consistency", "--quick", "--out", "TMP/c.nc", "--table", "F"], "notes.md"),
+    ("consistency dataset", ["consistency", "--quick", "--out", "F"], "notes.nc"),
+    ("stability figure", ["stability", "--out", "TMP/s.nc", "--figure", "F"], "thesis.png"),
+    ("stability dataset", ["stability", "--out", "F"], "notes.nc"),
+    ("workprecision figure", ["workprecision", "--out", "TMP/w.nc", "--figure", "F"], "thesis.png"),
+    ("workprecision dataset", ["workprecision", "--out", "F"], "notes.nc"),
+    ("workprecision physics cost", ["workprecision", "--physics-cost", "F"], "notes.nc"),
+    ("sweep combined", ["sweep", "TMP/tiny.toml", "--dry-run", "--output", "TMP/study"], "study/combined.nc"),
+    ("sweep run file", ["sweep", "TMP/tiny.toml", "--dry-run", "--output", "TMP/study"],
+     "study/runs/taylor-green__resolution-16.nc"),
+    ("sweep convergence table", ["sweep", "TMP/tiny.toml", "--dry-run", "--output", "TMP/study"],
+     "study/convergence.csv"),
+    ("bench", ["sphverify.bench", "--out", "F"], "notes.nc"),
+    ("bench crossover", ["sphverify.bench", "--crossover", "F"], "notes.nc"),
+    ("bench_goals", ["sphverify.bench_goals", "--out", "F", "--resolution", "16", "--thread-resolution", "16"],
+     "notes.nc"),
+    ("peer", ["sphverify.peer", "--out", "F", "--skip-warm"], "notes.nc"),
+]
+
+
+@pytest.mark.parametrize("what,argv,foreign", WRITERS, ids=[w[0] for w in WRITERS])
+def test_every_writer_refuses_a_foreign_file_before_work(tmp_path, monkeypatch, capsys, what, argv, foreign):
+    """A file of the type the command writes, made by the user (``_foreign_files``), is refused
+    in one line, exit 2, before any work; the file is untouched and nothing is added."""
+    import importlib
+
+    made = _foreign_files(tmp_path)
+    target = tmp_path / foreign
+    if foreign.startswith("study/"):  # the sweep's folder holds only this one foreign file
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(made["convergence.csv" if foreign.endswith(".csv") else "notes.nc"])
+    (tmp_path / "tiny.toml").write_text(_TINY_STUDY)
+    before = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    args = [str(target) if a == "F" else str(tmp_path / a[4:]) if a.startswith("TMP/") else a for a in argv]
+    monkeypatch.chdir(REPO)
+    capsys.readouterr()
+    if args[0].startswith("sphverify."):
+        module = importlib.import_module(args[0])
+        code = module.main(args[1:]) if args[0] == "sphverify.peer" else cli.guarded_main(module.main, args[1:])
+    else:
+        code = cli.main(args)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and "not written by sphverify" in err, err
+    after = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    assert after == before  # untouched, and nothing written beside it
+
+
+def test_overwrite_replaces_a_foreign_file_on_request(tmp_path):
+    from sphverify.ownership import check_replace, is_ours
+
+    _foreign_files(tmp_path)
+    with pytest.raises(OutputError, match="pass --overwrite"):
+        check_replace(tmp_path / "notes.md", "--table", overwrite=False, dataset=False)
+    check_replace(tmp_path / "notes.md", "--table", overwrite=True, dataset=False)
+    from sphverify.io import atomic_write
+
+    atomic_write(tmp_path / "notes.md", "| claim |\n", record=True)
+    assert is_ours(tmp_path / "notes.md")  # now sphverify's: regenerated without --overwrite next time
+    check_replace(tmp_path / "notes.md", "--table", overwrite=False, dataset=False)
+
+
+def test_report_html_and_pdf_carry_the_ownership_mark(tmp_path):
+    from sphverify.ownership import is_ours
+    from sphverify.report import build_report
+
+    html_path, pdf_path = build_report(tmp_path, thresholds=None)
+    assert is_ours(html_path) and is_ours(pdf_path)
+
+
+def test_long_output_name_is_refused_before_the_run(tmp_path, monkeypatch, capsys):
+    """245 characters fit the 255-byte name limit, their temporary name (+22) does not."""
+    name = "x" * 242 + ".nc"
+    monkeypatch.chdir(REPO)
+    code = cli.main(["run", "taylor-green", "--resolution", "16", "--out", str(tmp_path / name)])
+    err = capsys.readouterr().err
+    assert code == 2 and "the file name is 245 bytes; at most 233" in err, err
+    assert not list(tmp_path.iterdir())
 
 
 def test_sweep_refuses_a_folder_of_another_study(tmp_path):

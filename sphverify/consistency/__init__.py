@@ -98,7 +98,7 @@ def run_cli(args) -> int:
     table_path = Path(args.table) if args.table else out.with_suffix(".md")
     from sphverify.io import atomic_write
 
-    atomic_write(table_path, table)
+    atomic_write(table_path, table, record=True)  # the sidecar that marks it as sphverify's
     print(table)
     print(f"wrote {out} and {table_path} ({ds.attrs['wall_time_s']:.1f} s)", file=sys.stderr)
     return 0

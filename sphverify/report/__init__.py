@@ -176,7 +176,7 @@ def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=
             ("work-precision", str(found.workprecision) if found.workprecision else "not run")]
 
     with _style(), atomic_path(pdf_path) as pdf_tmp:
-        pdf = PdfPages(pdf_tmp, metadata={"Title": title, "Creator": "sphverify.report"})
+        pdf = PdfPages(pdf_tmp, metadata={"Title": title, "Creator": "sphverify.report"})  # the ownership mark
         try:
             w = ReportWriter(pdf, title)
             _section(w, "Verdicts", verdict_section, verdicts, strict=strict)
@@ -207,7 +207,7 @@ def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=
               + f"<p class=\"summary\">{len(verdicts)} claims: {counts['PASS']} PASS, {counts['FAIL']} FAIL, "
               + f"{counts['INCONCLUSIVE']} INCONCLUSIVE &middot; generated {html.escape(now)} &middot; PDF version: "
               + f"{html.escape(os.path.relpath(pdf_path, html_path.parent))}</p></header>")
-    atomic_write(html_path, w.html_document(header).encode("utf-8"))
+    atomic_write(html_path, w.html_document(header).encode("utf-8"), record=True)  # + its ownership record
     return html_path, pdf_path
 
 

@@ -238,7 +238,10 @@ class ReportWriter:
         for level, text, anchor in self.toc:
             toc.append(f'<li class="toc{level}"><a href="#{anchor}">{html.escape(text)}</a></li>')
         toc.append("</ul></nav>")
+        import sphverify
+
         return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+                f"<meta name=\"generator\" content=\"sphverify {html.escape(sphverify.__version__)}\">"
                 f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{html.escape(self.title)}</title>"
                 f"<style>{CSS}</style></head><body>\n{header_html}\n{''.join(toc)}\n<main>\n"
                 + "\n".join(self.html) + "\n</main></body></html>\n")

@@ -72,7 +72,7 @@ except ModuleNotFoundError:  # Python 3.10: the same parser as a package
 
 from sphverify.config import ConfigError
 
-from .study import COMBINED_FILE, Study, check_parallelism, load_study, plan_runs, run_file_name, threads_per_run
+from .study import COMBINED_FILE, CONVERGENCE_FILE, RUNS_DIR, Study, check_parallelism, load_study, plan_runs, run_file_name, threads_per_run
 from .executors import rerun_reason, run_path, run_study
 from .combine import run_string
 
@@ -99,7 +99,8 @@ def _parser():
     p.add_argument("--allow-large", action="store_true",
                    help="run past the cost limits (study points, particles, memory, steps, hours; see README)")
     p.add_argument("--overwrite", action="store_true",
-                   help="write into an output folder that holds another study's combined dataset")
+                   help="write into an output folder that holds another study's combined dataset, or replace "
+                        "files there that sphverify did not write")
     return p
 
 
@@ -134,18 +135,23 @@ def count_study_points(path) -> int | None:
 
 def check_study_output(study: Study, overwrite: bool):
     """The output folder must be a writable folder (or creatable), and must not hold a
-    combined dataset of another study (or a file sphverify did not write) unless --overwrite."""
+    combined dataset of another study, or a combined dataset or convergence table sphverify
+    did not write (``sphverify.ownership``), unless --overwrite."""
     from sphverify.io import check_output, check_writable_folder
+    from sphverify.ownership import check_name_length, check_replace
 
     out = Path(study.output)
     if not str(study.output).strip():
         raise ConfigError("--output: an empty path; give a folder")
     if out.exists() and not out.is_dir():
         raise ConfigError(f"output: {str(out)!r} is a file, not a folder")
+    if (out / RUNS_DIR).exists() and not (out / RUNS_DIR).is_dir():
+        raise ConfigError(f"output: {str(out / RUNS_DIR)!r} is a file, not a folder")
     check_writable_folder(out, "output")
     combined = out / COMBINED_FILE
+    check_replace(out / CONVERGENCE_FILE, "output", overwrite=overwrite, dataset=False)
     if combined.exists():
-        check_output(combined, "output", (".nc",), replace_own=True)  # refuses a file sphverify did not write
+        check_output(combined, "output", (".nc",), replace_own=True, overwrite=overwrite)
         other = None
         with contextlib.suppress(Exception):
             import netCDF4
@@ -155,6 +161,18 @@ def check_study_output(study: Study, overwrite: bool):
         if other is not None and other != study.name and not overwrite:
             raise ConfigError(f"output: {str(out)!r} holds the results of study {other!r}, not {study.name!r}; "
                               "choose another --output or pass --overwrite")
+    check_name_length(combined, "output")
+
+
+def check_run_files(study: Study, runs, overwrite: bool):
+    """Every run file the sweep will write: a name that fits the folder's limit, and no file at
+    its place that sphverify did not write (replaced only with --overwrite)."""
+    from sphverify.ownership import check_name_length, check_replace
+
+    for run in runs:
+        path = run_path(study, run)
+        check_name_length(path, "output")
+        check_replace(path, "output", overwrite=overwrite, dataset=False)
 
 
 def check_study_cost(study: Study, runs, allow_large: bool):
@@ -187,6 +205,7 @@ def cli_main(argv: list[str]) -> int:
     check_study_output(study, args.overwrite)
     jobs = check_parallelism(study, args.jobs, args.scheduler)
     planned = plan_runs(study, threads_per_run(study, jobs, args.scheduler is not None))
+    check_run_files(study, planned, args.overwrite)
     check_study_cost(study, planned, allow_large)
     if args.dry_run:
         for run in planned:

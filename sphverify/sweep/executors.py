@@ -306,7 +306,10 @@ def run_study(study: Study, jobs: int | None = None, scheduler: str | None = Non
                 result.convergence = convergence_from_study(result.combined)
             except ValueError as e:
                 raise ConfigError(f"{study.source}: [convergence] {e} (the runs and {COMBINED_FILE} are saved)") from None
-            result.convergence.to_csv(study.output / CONVERGENCE_FILE, index=False)
+            from sphverify.io import atomic_write
+
+            # atomically, with the record that marks it as sphverify's (sphverify.ownership)
+            atomic_write(study.output / CONVERGENCE_FILE, result.convergence.to_csv(index=False), record=True)
     result.failed = [r.name for r in runs if run_string(result.combined, r.point) != "ok"]
     return result
 
