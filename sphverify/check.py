@@ -224,20 +224,15 @@ def _read_run(path, ds=None):
 
 
 def _read_combined(path, ds=None):
-    """A study's combined dataset, refused when a run file of its study is newer (the
-    combination is stale: rerun ``sphverify sweep`` to recombine)."""
-    from sphverify.io import read_dataset
+    """A study's combined dataset, refused when it is not the combination of the run files
+    beside it (changed, missing or newer run files, a hand-edited or damaged combination:
+    ``sphverify.integrity.read_combined``)."""
+    from sphverify.integrity import read_combined
 
-    path = Path(path)
-    ds = read_dataset(path) if ds is None else ds
-    if "study" not in ds.attrs:
-        raise ConfigError(f"PATH: {path} is not a sphverify study dataset (no study attribute)")
-    combined_time = path.stat().st_mtime
-    newer = [f.name for f in sorted((path.parent / "runs").glob("*.nc")) if f.stat().st_mtime > combined_time]
-    if newer:
-        raise ConfigError(f"PATH: {path} is older than its run file(s) {', '.join(newer[:3])}"
-                          f"{' ...' if len(newer) > 3 else ''}; rerun `sphverify sweep` on the study to recombine")
-    return ds
+    try:
+        return read_combined(path)
+    except ConfigError as e:
+        raise ConfigError(f"PATH: {e}") from None
 
 
 # --------------------------------------------------------------------------------------------

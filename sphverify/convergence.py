@@ -594,7 +594,7 @@ def cli_main(argv: list[str]) -> int:
     import argparse
     from pathlib import Path
 
-    from sphverify.io import read_dataset
+    from sphverify.integrity import read_combined
 
     p = argparse.ArgumentParser(prog="sphverify convergence", description=cli_main.__doc__, allow_abbrev=False)
     p.add_argument("path", help="a study's combined.nc or its output folder")
@@ -606,7 +606,7 @@ def cli_main(argv: list[str]) -> int:
     p.add_argument("--target", type=float, default=None, help="target error for the cheapest run")
     args = p.parse_args(argv)
     path = Path(args.path)
-    combined = read_dataset(path / "combined.nc" if path.is_dir() else path)
+    combined = read_combined(path / "combined.nc" if path.is_dir() else path)
     settings = convergence_settings(combined)
     metric = args.metric or settings.get("metric")
     if not metric:

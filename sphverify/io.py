@@ -117,6 +117,9 @@ def write_dataset(ds: xr.Dataset, path) -> Path:
     except OSError as e:
         raise OutputError(f"cannot write {str(path)!r}: {e.strerror or e}") from None
     ds.attrs[WRITTEN_BY] = WRITTEN_BY_VALUE
+    from sphverify.integrity import DATA_HASH_ATTR, data_hash
+
+    ds.attrs[DATA_HASH_ATTR] = data_hash(ds)  # read_dataset refuses the file when its values change
     try:
         ds.to_netcdf(tmp)
         os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are meant to be shared
@@ -148,10 +151,14 @@ def read_dataset(path) -> xr.Dataset:
         raise FileNotFoundError(f"dataset {str(path)!r} does not exist")
     try:
         with xr.open_dataset(path) as ds:
-            return ds.load()
+            ds = ds.load()
     except Exception as e:  # netCDF4/HDF5 raise a variety of types for truncated files
         first_line = str(e).strip().splitlines()[0] if str(e).strip() else ""
         raise ConfigError(f"dataset {str(path)!r} is not a readable netCDF file ({type(e).__name__}: {first_line})") from None
+    from sphverify.integrity import check_data_hash
+
+    check_data_hash(ds, path)  # a hand edit or damage since sphverify wrote it: refused
+    return ds
 
 
 # --------------------------------------------------------------------------------------------

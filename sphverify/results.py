@@ -42,8 +42,20 @@ STATUS_MISSING = "missing"  # a run of the study without a readable file
 
 
 def config_dict(config_json: str) -> dict:
-    """A resolved configuration JSON as a dict (empty for an empty string)."""
-    return json.loads(config_json) if config_json else {}
+    """A resolved configuration JSON as a dict (empty for an empty string); a value that is not
+    a JSON object (a fake or damaged dataset) is a ConfigError, not a traceback."""
+    from sphverify.config import ConfigError
+
+    if not config_json:
+        return {}
+    try:
+        d = json.loads(config_json)
+    except ValueError:
+        raise ConfigError(f"config: {str(config_json)[:40]!r} is not a run configuration (not valid JSON); "
+                          "the dataset was not written by sphverify or was edited") from None
+    if not isinstance(d, dict):
+        raise ConfigError(f"config: {str(config_json)[:40]!r} is not a run configuration (not a JSON object)")
+    return d
 
 
 def flat_config(config_json: str) -> dict:

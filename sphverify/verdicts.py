@@ -147,12 +147,12 @@ def expectation_rows(combined, case, study_name: str) -> list[VerdictRow]:
 def study_rows(folder: Path) -> list[VerdictRow]:
     """Convergence and expectation rows of one study folder (empty without combined.nc)."""
     from sphverify.cases import load_case
-    from sphverify.io import read_dataset
+    from sphverify.integrity import read_combined
 
     path = Path(folder) / "combined.nc"
     if not path.is_file():
         return []
-    combined = read_dataset(path)
+    combined = read_combined(path)  # refused when edited, damaged or stale
     name = combined.attrs.get("study", Path(folder).name)
     rows = convergence_rows(combined, name, Path(folder))
     try:
@@ -197,9 +197,9 @@ def threshold_verdict_rows(rows: list[dict], path) -> list[VerdictRow]:
 def consistency_verdict_rows(path: Path) -> list[VerdictRow]:
     """The lecture's operator-consistency claims, verdicts computed from the dataset."""
     from sphverify.consistency import claim_rows
-    from sphverify.io import read_dataset
+    from sphverify.integrity import read_consistency
 
-    ds = read_dataset(path)
+    ds = read_consistency(path)  # refused when truncated, edited or empty
     rows = []
     try:
         claims = claim_rows(ds)

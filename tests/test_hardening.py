@@ -469,3 +469,109 @@ def test_corrupt_numba_cache_entry_is_recompiled(tmp_path):
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
         assert r.returncode == 0 and r.stdout.strip() == "2", r.stderr
     assert "Traceback" not in r.stderr
+
+
+# --------------------------------------------------------------------------------------------
+# integrity of what is read back (sphverify.integrity)
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    """A real two-run study (Taylor-Green at resolution 16, two steps): its folder."""
+    folder = tmp_path_factory.mktemp("tiny")
+    toml = folder / "tiny.toml"
+    toml.write_text('case = "taylor-green"\nname = "tiny"\n[fixed]\nt_end = 0.01\nn_outputs = 1\nthreads = 1\n'
+                    'reference = "none"\n[sweep]\nresolution = [16, 20]\n')
+    r = subprocess.run([*SPHV, "sweep", str(toml), "--output", str(folder / "out"), "--quiet"],
+                       capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    return folder / "out"
+
+
+def _copy_study(src, dst):
+    import shutil
+
+    shutil.copytree(src, dst, copy_function=shutil.copy2)  # modification times kept
+    return dst
+
+
+def _refused(monkeypatch, capsys, argv, fragment):
+    monkeypatch.chdir(REPO)
+    capsys.readouterr()
+    code = cli.main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and fragment in err, err
+    return err
+
+
+def _report_folder(tmp_path, study):
+    reports = tmp_path / "reports"
+    _copy_study(study, reports / "studies" / "tiny")
+    return reports
+
+
+def test_hand_edited_combined_value_is_refused_by_every_reader(tiny_study, tmp_path, monkeypatch, capsys):
+    """final_velocity_error_l1 lowered by hand (as in a FAIL made PASS) with xarray, which keeps
+    every attribute: check, convergence and report (the verdicts) refuse, naming the file."""
+    out = _copy_study(tiny_study, tmp_path / "out")
+    combined = out / "combined.nc"
+    ds = xr.load_dataset(combined)
+    assert float(ds["final_velocity_error_l1"].min()) > 0  # halving it changes every value
+    ds["final_velocity_error_l1"][...] = 0.5 * ds["final_velocity_error_l1"]
+    ds.to_netcdf(tmp_path / "edited.nc")
+    os.replace(tmp_path / "edited.nc", combined)
+    for argv in (["check", str(out)], ["check", str(combined)], ["convergence", str(out), "--metric",
+                                                                   "velocity_error_l1"]):
+        _refused(monkeypatch, capsys, argv, "its data no longer match the hash")
+    reports = _report_folder(tmp_path, out)
+    _refused(monkeypatch, capsys, ["report", "--reports", str(reports)], "its data no longer match the hash")
+    assert not (reports / "index.html").exists()
+
+
+def test_combined_whose_run_file_changed_is_refused(tiny_study, tmp_path, monkeypatch, capsys):
+    out = _copy_study(tiny_study, tmp_path / "out")
+    run = sorted((out / "runs").glob("*.nc"))[0]
+    ds = xr.load_dataset(run)
+    ds["velocity_error_l1"][...] = 0.5
+    write_dataset(ds, run)  # a valid dataset of its own, no longer the one combined
+    for argv in (["check", str(out)], ["convergence", str(out / "combined.nc"), "--metric", "velocity_error_l1"]):
+        _refused(monkeypatch, capsys, argv, f"run file runs/{run.name} changed after the combination")
+    run.unlink()
+    _refused(monkeypatch, capsys, ["check", str(out)], f"run file runs/{run.name} it was built from is missing")
+
+
+def test_stale_and_truncated_combined_are_refused(tiny_study, tmp_path, monkeypatch, capsys):
+    out = _copy_study(tiny_study, tmp_path / "out")
+    extra = out / "runs" / "taylor-green__resolution-24.nc"  # a run the combination does not know
+    write_dataset(xr.load_dataset(sorted((out / "runs").glob("*.nc"))[0]), extra)
+    os.utime(extra, (time.time() + 10, time.time() + 10))
+    for argv in (["check", str(out)], ["convergence", str(out), "--metric", "velocity_error_l1"]):
+        _refused(monkeypatch, capsys, argv, "(stale)")
+    _refused(monkeypatch, capsys, ["report", "--reports", str(_report_folder(tmp_path, out))], "(stale)")
+    extra.unlink()
+    combined = out / "combined.nc"
+    combined.write_bytes(combined.read_bytes()[: combined.stat().st_size // 2])
+    for argv in (["check", str(out)], ["convergence", str(out), "--metric", "velocity_error_l1"]):
+        _refused(monkeypatch, capsys, argv, "is not a readable netCDF file")
+
+
+def test_truncated_consistency_dataset_fails_the_report(tiny_study, tmp_path, monkeypatch, capsys):
+    """Not a report of "0 claims" with exit 0: one line naming the file, exit 2."""
+    reports = _report_folder(tmp_path, tiny_study)
+    cons = reports / "consistency" / "consistency.nc"
+    cons.parent.mkdir(parents=True)
+    write_dataset(xr.Dataset({"a": ("x", np.arange(1000.0))}), cons)
+    cons.write_bytes(cons.read_bytes()[:300])
+    _refused(monkeypatch, capsys, ["report", "--reports", str(reports)], "consistency.nc' is not a readable netCDF")
+
+
+def test_intact_study_is_read(tiny_study, monkeypatch, capsys):
+    """The control of the tests above: the same folder untouched is checked (exit 0 or 1, the
+    thresholds' verdict; not 2) and its data hash is the one recorded."""
+    from sphverify.integrity import DATA_HASH_ATTR, data_hash, read_combined
+
+    ds = read_combined(tiny_study / "combined.nc")
+    assert ds.attrs[DATA_HASH_ATTR] == data_hash(ds)
+    monkeypatch.chdir(REPO)
+    assert cli.main(["check", str(tiny_study)]) in (0, 1)

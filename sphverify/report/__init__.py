@@ -136,6 +136,8 @@ def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=
     for d in found.studies:
         try:
             studies.append(load_study_data(d))
+        except ConfigError:  # a damaged, edited or stale dataset: refused, never reported as empty
+            raise
         except Exception as e:
             if strict:
                 raise
@@ -156,6 +158,8 @@ def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=
 
     try:
         verdicts = all_rows(found.studies, by_file, found.consistency)
+    except ConfigError:  # a damaged, edited or stale dataset: refused, not "0 claims"
+        raise
     except Exception:
         if strict:
             raise
@@ -224,6 +228,13 @@ def cli_main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     if not Path(args.reports).is_dir():
         raise ConfigError(f"--reports: folder {args.reports!r} does not exist")
+    from sphverify.check import load_thresholds
+
+    for t in _resolve_thresholds(args.thresholds or DEFAULT_THRESHOLDS):
+        try:
+            load_thresholds(t)  # a missing or invalid file is refused before any work
+        except ConfigError as e:
+            raise ConfigError(f"--thresholds: {e}") from None
     html_path, pdf_path = build_report(args.reports, args.thresholds or DEFAULT_THRESHOLDS, args.out_html,
                                        args.out_pdf)
     print(json.dumps({"html": str(html_path), "pdf": str(pdf_path)}))

@@ -90,7 +90,9 @@ def load_study_data(path: Path) -> StudyData:
 
     combined_path = path / COMBINED_FILE
     if combined_path.is_file():
-        c = read_dataset(combined_path)
+        from sphverify.integrity import read_combined
+
+        c = read_combined(combined_path)  # refused when edited, damaged or stale
         axes = list(_json(c.attrs.get("axes"), [d for d in c["status"].dims]))
         data = StudyData(name=str(c.attrs.get("study", path.name)), path=path, combined=c,
                          case=str(c.attrs.get("case", "")), axes=axes, fixed=_json(c.attrs.get("fixed"), {}),

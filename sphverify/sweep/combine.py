@@ -25,8 +25,10 @@ def run_string(combined: xr.Dataset, point: dict, variable: str = "status") -> s
 def combine_study(study: Study, runs: list[PlannedRun]) -> xr.Dataset:
     """Read every run file of the study and assemble the combined dataset (module docstring);
     runs without a file are recorded with status "missing"."""
+    from sphverify.integrity import RUN_HASHES_ATTR, file_hash
     from sphverify.io import read_dataset
 
+    run_hashes = {}
     coords = {a: _axis_coordinate([r.point[a] for r in runs]) for a in study.axes}
     shape = tuple(len(coords[a]) for a in study.axes)
     n_grid = max(r.config.n_outputs for r in runs)
@@ -45,11 +47,13 @@ def combine_study(study: Study, runs: list[PlannedRun]) -> xr.Dataset:
         strings["run_file"][index] = f"{RUNS_DIR}/{path.name}"
         strings["config"][index] = json.dumps(run.config.resolved(), sort_keys=True)
         try:
+            digest = file_hash(path) if path.is_file() else None
             ds = read_dataset(path)
         except (FileNotFoundError, ValueError) as e:
             strings["status"][index] = STATUS_MISSING
             strings["error"][index] = str(e)
             continue
+        run_hashes[f"{RUNS_DIR}/{path.name}"] = digest
         strings["status"][index] = str(ds.attrs.get("status", "error"))
         strings["error"][index] = run_error_text(ds)
         strings["config"][index] = str(ds.attrs.get("config", strings["config"][index]))
@@ -80,6 +84,9 @@ def combine_study(study: Study, runs: list[PlannedRun]) -> xr.Dataset:
     keys = sorted({c for c in strings["code_key"][ran] if c})
     combined.attrs.update(run_git_commits=json.dumps(commits), run_code_keys=json.dumps(keys),
                           mixed_provenance="yes" if len(keys) > 1 or len(commits) > 1 else "no")
+    # the run files it was built from, so that a reader can tell a combination whose runs
+    # changed since (sphverify.integrity.read_combined)
+    combined.attrs[RUN_HASHES_ATTR] = json.dumps(run_hashes, sort_keys=True)
     return combined
 
 
