@@ -39,7 +39,8 @@ lint: $(STAMP)
 	$(PY) -m ruff check .
 
 ## install-check: `pip install .` (not editable) into a fresh venv outside the checkout, then one
-## case and `sphverify check` with the default (installed) thresholds, run from another folder.
+## case and `sphverify check` with the default (installed) thresholds, run from another folder
+## (a run three thresholds match: `check --allow-unmatched` refuses a check that matched nothing).
 ## The dependencies come from .venv (no download of them): only sphverify itself is installed.
 INSTALL_CHECK ?= $(or $(TMPDIR),/tmp)/sphverify-install-check
 install-check: $(STAMP)
@@ -50,8 +51,8 @@ install-check: $(STAMP)
 		xargs -I{} cp $(INSTALL_CHECK)/deps.txt {}/sphverify-deps.pth
 	$(INSTALL_CHECK)/venv/bin/python -m pip install --quiet --disable-pip-version-check --no-deps \
 		$(CURDIR)
-	cd $(INSTALL_CHECK)/work && $(INSTALL_CHECK)/venv/bin/sphverify run taylor-green --resolution 12 \
-		--t-end 0.05 --n-outputs 2 --threads 1 --quiet --out run.nc
+	cd $(INSTALL_CHECK)/work && $(INSTALL_CHECK)/venv/bin/sphverify run taylor-green --resolution 16 \
+		--hdx 1.5 --t-end 0.1 --n-outputs 5 --threads 1 --quiet --out run.nc
 	cd $(INSTALL_CHECK)/work && $(INSTALL_CHECK)/venv/bin/python -c "import sphverify, sys; \
 		sys.exit(0 if sphverify.__file__.startswith('$(INSTALL_CHECK)/venv/') else 'not the installed copy: ' + sphverify.__file__)"
 	cd $(INSTALL_CHECK)/work && $(INSTALL_CHECK)/venv/bin/sphverify check run.nc --allow-unmatched

@@ -118,11 +118,18 @@ def specialise(template: str, bindings: dict):
     if not path.exists() or path.read_text() != text:
         # atomic: parallel sweep workers may generate the same file at once; 0644 like any
         # source file (mkstemp creates 0600)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
+        tmp = None
+        try:
+            fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+            with os.fdopen(fd, "w") as f:
+                f.write(text)
+            os.chmod(tmp, 0o644)
+            os.replace(tmp, path)
+        except OSError as e:  # read-only or full cache folder: no empty temporary file left behind
+            if tmp is not None and os.path.exists(tmp):
+                os.unlink(tmp)
+            raise OSError(e.errno, f"cannot write the solver's generated code in {directory} ({e.strerror}); "
+                          "set SPHVERIFY_CACHE_DIR to a writable folder with free space") from None
     mspec = importlib.util.spec_from_file_location(modname, path)
     module = importlib.util.module_from_spec(mspec)
     sys.modules[modname] = module

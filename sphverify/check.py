@@ -65,6 +65,8 @@ CLI_NAME = "check"
 
 THRESHOLD_KEYS = ("case", "metric", "max", "min", "where", "note", "statistic", "against", "origin", "varying")
 STATISTICS = ("final", "observed_order")
+# run scalars that are measured costs, not quantities a theory predicts (no origin = "theory")
+MEASURED_COSTS = ("wall_time_s", "run_time_s", "n_steps", "n_particles")
 ORIGINS = ("theory", "order", "regression")
 def _default_thresholds() -> Path:
     from sphverify.references import reference_file
@@ -177,6 +179,11 @@ def parse_threshold(entry: dict, index: int, source: str = "thresholds") -> Thre
                           f"got {origin!r}")
     if (origin == "order") != (statistic == "observed_order"):
         raise ConfigError(f"{name}: origin = \"order\" goes with statistic = \"observed_order\" and only with it")
+    if statistic == "observed_order" and "min" not in bounds:
+        raise ConfigError(f"{name}: min: required for an order threshold (the lowest acceptable observed order)")
+    if origin == "theory" and entry["metric"] in MEASURED_COSTS:
+        raise ConfigError(f"{name}: origin: \"theory\" needs a metric theory gives a value for; {entry['metric']} is a "
+                          "measured cost (use origin = \"regression\")")
     varying = entry.get("varying", [])
     if not isinstance(varying, list) or not all(isinstance(v, str) for v in varying):
         raise ConfigError(f"{name}: varying: expected a list of option names, e.g. [\"hdx\"]")
@@ -408,6 +415,9 @@ def cli_main(argv: list[str]) -> int:
     thresholds = load_thresholds(args.thresholds)  # validated before reading any data
     runs = load_runs(args.path)
     table = evaluate(thresholds, runs, allow_unmatched=args.allow_unmatched)
+    if args.allow_unmatched and (table["result"] == "SKIP").all():
+        raise ConfigError(f"--allow-unmatched: no threshold of {args.thresholds} matches a run in {args.path}; "
+                          "nothing was checked")
     print(format_table(table))
     print(f"\n{format_counts(result_counts(table))}")
     return 1 if failed(table) else 0

@@ -94,6 +94,25 @@ def dataset_size_estimate(config, cost) -> int:
     return 64_000 + (config.n_outputs + 1) * 40 * 8 + config.snapshots * cost.particles * 7 * 8
 
 
+# the generated solver modules and Numba's compiled code of one configuration: ~0.3-2 MB
+CACHE_NEEDS_BYTES = 16 << 20
+
+
+def check_cache_folder() -> Path:
+    """The solver's cache folder (``SPHVERIFY_CACHE_DIR`` or the per-user cache) exists or can
+    be made, can be written and has room, checked before any run (one line naming it)."""
+    from sphverify.io import OutputError, check_writable_folder
+
+    env = os.environ.get("SPHVERIFY_CACHE_DIR")
+    if env is not None and not env.strip():
+        raise OutputError("SPHVERIFY_CACHE_DIR: an empty path; unset it or give a writable folder")
+    base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "sphverify"
+    try:
+        return check_writable_folder(base, "SPHVERIFY_CACHE_DIR (the solver's cache folder)", CACHE_NEEDS_BYTES)
+    except OutputError as e:
+        raise OutputError(f"{e}; set SPHVERIFY_CACHE_DIR to a writable folder with free space") from None
+
+
 def _checkpoint_config_path(checkpoint: Path) -> Path:
     return checkpoint.with_name(checkpoint.name + ".config.json")
 
@@ -165,16 +184,10 @@ def _positional_case(argv):
 
 
 def _default_outputs_within_steps(case, config):
-    """The default ``n_outputs`` lowered to the number of whole time steps in ``t_end`` when
-    a short run has fewer steps than outputs (an explicit ``--n-outputs`` is checked instead:
-    output times do not shrink the step)."""
-    import math
+    """``config.default_outputs_within_steps`` (kept under its old name)."""
+    from sphverify.config import default_outputs_within_steps
 
-    from sphverify.config import estimate_cost
-
-    dt = estimate_cost(case, config).dt
-    most = max(1, math.floor(config.t_end / dt * (1 + 1e-9))) if math.isfinite(dt) and dt > 0 else config.n_outputs
-    return config if most >= config.n_outputs else config.replace(case, n_outputs=most)
+    return default_outputs_within_steps(case, config)
 
 
 def cmd_run(argv):
@@ -207,6 +220,7 @@ def cmd_run(argv):
     if "n_outputs" not in values:  # the default output count never asks for outputs between steps
         config = _default_outputs_within_steps(case, config)
     cost = check_cost(case, config, allow_large=args.allow_large)
+    check_cache_folder()
     inputs = [args.case] if args.case.endswith(".py") else []
     if args.checkpoint and args.resume:
         inputs.append(args.checkpoint)

@@ -268,6 +268,9 @@ RESERVED_CLI_NAMES = ("case", "out", "quiet", "help", "h", "checkpoint", "resume
 
 # Documented limits; past any of them a run is refused unless the caller allows large runs
 # (``--allow-large`` or SPHVERIFY_ALLOW_LARGE=1).
+# explicit viscous models that act through the case's physical viscosity mu: with mu = 0 they
+# are no-ops a user would not have asked for (mg, the default, is left alone)
+PHYSICAL_VISCOSITY_MODELS = ("morris", "corrected")
 MAX_PARTICLES = 4_000_000
 MAX_STEPS = 1_000_000
 MAX_HOURS = 24.0  # estimated wall time on one thread
@@ -346,14 +349,15 @@ def _probe(case, config: "RunConfig"):
         rmax = float(np.max(np.hypot(pos[:, 0], pos[:, 1])))
         force = setup.body_force.magnitude(rmax) if setup.body_force is not None else 0.0
         nu = setup.viscosity_mu / setup.rho0 if config.viscosity in ("mg", "morris") else 0.0
-        _PROBES[key] = (len(pos) / res**2, setup.h * res, float(setup.c0), float(nu), float(force), rmax)
+        _PROBES[key] = (len(pos) / res**2, setup.h * res, float(setup.c0), float(nu), float(force), rmax,
+                        float(setup.viscosity_mu))
     return _PROBES[key]
 
 
 def estimate_cost(case, config: "RunConfig") -> RunCost:
     """Particles, memory, time step, steps and single-thread time of ``config`` (the solver's
     own time-step rules: acoustic, viscous 0.125 h^2/nu, body force 0.25 sqrt(h/|f|))."""
-    per_res2, h_res, c0, nu, force, _ = _probe(case, config)
+    per_res2, h_res, c0, nu, force = _probe(case, config)[:5]
     res = int(config.resolution)
     n = int(math.ceil(per_res2 * res * res))
     h = h_res / res
@@ -377,6 +381,15 @@ def estimate_cost(case, config: "RunConfig") -> RunCost:
                    hours=float(hours))
 
 
+def default_outputs_within_steps(case, config: "RunConfig") -> "RunConfig":
+    """The default ``n_outputs`` lowered to the number of whole time steps in ``t_end`` when
+    a short run has fewer steps than outputs (an explicit ``n_outputs`` is checked instead:
+    output times do not shrink the step). ``sphverify run`` and the sweep both apply it."""
+    dt = estimate_cost(case, config).dt
+    most = max(1, math.floor(config.t_end / dt * (1 + 1e-9))) if math.isfinite(dt) and dt > 0 else config.n_outputs
+    return config if most >= config.n_outputs else config.replace(case, n_outputs=most)
+
+
 def check_cost(case, config: "RunConfig", allow_large: bool = False, where: str = "") -> RunCost:
     """Refuse, before any work, a run whose output times are closer than its time step
     (output times never shrink the step) or that passes a documented limit (MAX_PARTICLES,
@@ -384,6 +397,10 @@ def check_cost(case, config: "RunConfig", allow_large: bool = False, where: str 
     ``allow_large``; the message has the estimate and the override."""
     cost = estimate_cost(case, config)
     prefix = f"{where}: " if where else ""
+    if config.viscosity in PHYSICAL_VISCOSITY_MODELS and _probe(case, config)[6] == 0.0:
+        raise ConfigError(f"{prefix}--viscosity: {config.viscosity} discretises the physical viscosity, and case "
+                          f"{case.name} is inviscid with these parameters (mu = 0): it would change nothing; use "
+                          "--viscosity none (or artificial)")
     interval = config.t_end / config.n_outputs
     if interval < cost.dt * (1 - 1e-9):
         most = max(1, int(config.t_end / cost.dt))

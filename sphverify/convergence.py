@@ -587,6 +587,20 @@ def format_order_table(table: pd.DataFrame) -> str:
     return table[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}")
 
 
+def check_cli_ranges(fit_range, target) -> None:
+    """``--fit-range LO HI``: finite, positive, LO < HI; ``--target``: finite and positive."""
+    import math
+
+    if fit_range is not None:
+        lo, hi = fit_range
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo <= 0 or hi <= 0:
+            raise ConfigError(f"--fit-range: {lo:g} {hi:g} must be two finite positive values")
+        if not lo < hi:
+            raise ConfigError(f"--fit-range: LO {lo:g} must be below HI {hi:g}")
+    if target is not None and not (math.isfinite(target) and target > 0):
+        raise ConfigError(f"--target: {target:g} must be a finite error > 0")
+
+
 def cli_main(argv: list[str]) -> int:
     """``sphverify convergence COMBINED.nc [--metric M] [--against resolution] [--target E]``:
     the observed order and verdict of each refinement path, Richardson estimates where they
@@ -605,7 +619,12 @@ def cli_main(argv: list[str]) -> int:
                         "else detected)")
     p.add_argument("--target", type=float, default=None, help="target error for the cheapest run")
     args = p.parse_args(argv)
+    check_cli_ranges(args.fit_range, args.target)
     path = Path(args.path)
+    if not path.exists():
+        raise ConfigError(f"path: {str(path)!r} does not exist")
+    if path.is_dir() and not (path / "combined.nc").is_file():
+        raise ConfigError(f"path: {str(path)!r} holds no combined.nc (run `sphverify sweep` on the study first)")
     combined = read_combined(path / "combined.nc" if path.is_dir() else path)
     settings = convergence_settings(combined)
     metric = args.metric or settings.get("metric")

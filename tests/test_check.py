@@ -125,8 +125,9 @@ def test_a_threshold_matching_no_run_fails_unless_allowed(tmp_path, capsys):
         """)
     code, out = run_check(capsys, data, "--thresholds", th)
     assert code == 1 and "NO MATCH" in out
-    code, out = run_check(capsys, data, "--thresholds", th, "--allow-unmatched")
-    assert code == 0 and "SKIP" in out
+    # every threshold unmatched: nothing was checked, which --allow-unmatched does not make a pass
+    with pytest.raises(ConfigError, match="nothing was checked"):
+        run_check(capsys, data, "--thresholds", th, "--allow-unmatched")
 
 
 def test_a_missing_metric_fails(tmp_path):

@@ -61,6 +61,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -164,6 +165,31 @@ def check_study_output(study: Study, overwrite: bool):
     check_name_length(combined, "output")
 
 
+# a Dask scheduler address: tcp://host:port (or another of distributed's protocols), host:port,
+# or a scheduler file; anything else is refused before Dask is asked
+_SCHEDULER_ADDRESS = re.compile(r"^((tcp|tls|ucx|ws|wss|inproc)://)?[A-Za-z0-9_.\-\[\]:]+:\d{1,5}$")
+
+
+def check_scheduler(address, connect: bool) -> None:
+    """``--scheduler``: a well-formed address (and, with ``connect``, a scheduler that answers
+    within 10 s), checked before any run; the one-line error names the address."""
+    if address is None:
+        return
+    if not _SCHEDULER_ADDRESS.match(address):
+        raise ConfigError(f"--scheduler: {address!r} is not a scheduler address; give tcp://HOST:PORT or HOST:PORT")
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise ConfigError("--scheduler: needs dask.distributed (pip install 'dask[distributed]')") from None
+    if connect:
+        try:
+            with Client(address, timeout=10):
+                pass
+        except Exception as e:  # OSError, TimeoutError, CommClosedError: none reachable
+            raise ConfigError(f"--scheduler: no Dask scheduler answers at {address!r} "
+                              f"({type(e).__name__}: {str(e).splitlines()[0][:120] if str(e) else ''})") from None
+
+
 def check_run_files(study: Study, runs, overwrite: bool):
     """Every run file the sweep will write: a name that fits the folder's limit, and no file at
     its place that sphverify did not write (replaced only with --overwrite)."""
@@ -204,9 +230,13 @@ def cli_main(argv: list[str]) -> int:
     study = load_study(args.study, output=args.output)
     check_study_output(study, args.overwrite)
     jobs = check_parallelism(study, args.jobs, args.scheduler)
+    check_scheduler(args.scheduler, connect=not args.dry_run)
     planned = plan_runs(study, threads_per_run(study, jobs, args.scheduler is not None))
     check_run_files(study, planned, args.overwrite)
     check_study_cost(study, planned, allow_large)
+    from sphverify.cli import check_cache_folder
+
+    check_cache_folder()
     if args.dry_run:
         for run in planned:
             reason = rerun_reason(run_path(study, run), run)

@@ -56,7 +56,8 @@ CONFIG_KEYS_NOT_AFFECTING_RESULTS = ("threads",)
 
 
 
-_SAFE_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$")  # no ".", "..", hidden or option-like names
+# letters and digits of any script (\w: "études" is a name), no ".", "..", hidden or option-like names
+_SAFE_NAME = re.compile(r"^\w[\w.+-]*$")
 
 
 @dataclass
@@ -120,7 +121,8 @@ def parse_study(data: dict, *, source="study", base_dir=".", default_name="study
         raise ConfigError(f"{source}: {e}") from None
     name = _optional_string(data, "name", source) or default_name
     if not _SAFE_NAME.match(name):
-        raise ConfigError(f"{source}: name: {name!r} must be letters, digits and _.+- only, starting with a letter, digit or _ (it names a folder)")
+        raise ConfigError(f"{source}: name: {name!r} must be letters (of any script), digits and _.+- only, starting "
+                          "with a letter, digit or _ (it names a folder)")
     description = _optional_string(data, "description", source) or ""
     out = output if output is not None else (_optional_string(data, "output", source) or DEFAULT_OUTPUT_ROOT / name)
 
@@ -254,6 +256,19 @@ def _path_tables(table, case, source) -> list[dict]:
             path["resolutions"] = [check_option_value(case, "resolution", r, f"{where}: resolutions") for r in res]
             if "hdx_law" not in path and "hdx" not in path["where"]:
                 raise ConfigError(f"{where}: resolutions: needs hdx_law or where.hdx to place the points")
+            if "hdx_law" in path:  # each point's h/dx, named with the law that gave it
+                law = path["hdx_law"]
+                for r in path["resolutions"]:
+                    hdx = law["coefficient"] * (r / law["reference"]) ** law["exponent"]
+                    try:
+                        check_option_value(case, "hdx", hdx, f"{where}")
+                    except ConfigError as err:
+                        default = "" if "reference" in e["hdx_law"] else \
+                            " (reference not given, so it is 1: did you mean reference = the first resolution?)"
+                        raise ConfigError(
+                            f"{where}: hdx_law gives hdx = {hdx:.4g} at resolution {r} (hdx = {law['coefficient']:g} "
+                            f"(resolution / {law['reference']:g})^{law['exponent']:g}){default}; "
+                            f"{str(err).rsplit(': ', 1)[-1]}") from None
         out.append(path)
     return out
 
@@ -383,6 +398,12 @@ def plan_runs(study: Study, threads=None) -> list[PlannedRun]:
         names[name] = label
         try:
             config = RunConfig.build(study.case, **options)
+            if "n_outputs" not in options:  # the default output count, capped as `sphverify run` caps it
+                from sphverify.config import default_outputs_within_steps
+
+                config = default_outputs_within_steps(study.case, config)
+                if config.n_outputs != RunConfig.build(study.case, **options).n_outputs:
+                    options["n_outputs"] = config.n_outputs
             if callable(threads):  # threads_per_run: a function of the run's config
                 options["threads"] = threads(config)
                 config = RunConfig.build(study.case, **options)
