@@ -89,6 +89,9 @@ class StabilityCase:
     metric_bound: float  # stable needs metric < bound (in the metric's units)
     energy_fraction: float = ENERGY_FRACTION
     note: str = ""
+    # the metric of the configurations that have no ``metric`` (a viscous drop has no exact
+    # solution: its error against the viscous model, the case's workprecision_metric_fallback)
+    metric_fallback: str = ""
 
 
 def _case_settings() -> dict:
@@ -98,9 +101,11 @@ def _case_settings() -> dict:
 
     out = {}
     for name in builtin_cases():
-        probe = getattr(load_case(name), "stability_probe", None)
+        case = load_case(name)
+        probe = getattr(case, "stability_probe", None)
         if probe:
-            out[name] = StabilityCase(**probe)
+            fallback = probe.get("metric_fallback", getattr(case, "workprecision_metric_fallback", "") or "")
+            out[name] = StabilityCase(**{**probe, "metric_fallback": fallback})
     return out
 
 
@@ -189,10 +194,14 @@ def judge(ds: xr.Dataset, setting: StabilityCase, scale: float, t_end: float) ->
     if not worst <= setting.energy_fraction * scale:
         return False, (f"energy: max|residual| = {worst / scale:.3g} E_scale > {setting.energy_fraction:g} "
                        f"(E_scale {scale:.3g})")
-    m = ds[setting.metric].values
+    metric = setting.metric if setting.metric in ds else setting.metric_fallback
+    if metric not in ds:  # neither computed for this configuration: a bug of the case's probe
+        raise KeyError(f"stability metric {setting.metric!r} (or {setting.metric_fallback or 'no fallback'}) "
+                       f"is not among the run's variables")
+    m = ds[metric].values
     value = float(np.max(m)) if np.all(np.isfinite(m)) else math.inf
     if not value < setting.metric_bound:
-        return False, f"metric: {setting.metric} = {value:.3g} >= {setting.metric_bound:g}"
+        return False, f"metric: {metric} = {value:.3g} >= {setting.metric_bound:g}"
     return True, ""
 
 
@@ -267,7 +276,7 @@ def run_stability(cases=DEFAULT_CASES, schemes=tuple(SCHEMES), integrators=tuple
     for c, extra in (case_options or {}).items():
         s = settings[c]
         settings[c] = StabilityCase({**s.options, **extra}, s.energy_scale, s.metric, s.metric_bound,
-                                    s.energy_fraction, s.note)
+                                    s.energy_fraction, s.note, s.metric_fallback)
     combos = list(combinations(schemes, integrators, viscosities, diffusions))
     hi_max = max(INTEGRATORS[i].max_cfl for i in integrators)
     max_probes = 2 + max(0, math.ceil(math.log2(max(hi_max - cfl_min, tol) / tol)) + 1)

@@ -51,6 +51,8 @@ FIXTURES = {
     "adir.nc": "a directory",
     "mycase.py": "a copy of the example case in examples/",
     "c.npz": "an existing checkpoint",
+    "fakerun.nc": "a run dataset of a configuration no threshold matches",
+    "badconfig.nc": "a run dataset whose config attribute is not JSON",
 }
 _CASE_HEAD = ("import numpy as np\nfrom solver import Box, Particles\n"
               "from sphverify.cases.base import Case, Setup, lattice\nfrom sphverify.config import Option\n")
@@ -151,6 +153,21 @@ BAD_INPUTS = [
     (API, "boolean threads", lambda: _sim(threads=True), "threads: expected an integer in [1,"),
     (API, "more threads than available", lambda: _sim(threads=10**6), "threads: expected an integer in [1,"),
     (API, "infinite speed of sound", lambda: __import__("solver").LinearEOS(c0=float("inf")), "c0: speed of sound must be > 0 and finite"),
+    # second round: option ranges and combinations, inputs that are not what they claim
+    (CLI, "convergence fit range with NaN", ["convergence", "TMP/fakerun.nc", "--fit-range", "nan", "24"], "--fit-range: nan 24 must be two finite positive values"),
+    (CLI, "convergence fit range reversed", ["convergence", "TMP/fakerun.nc", "--fit-range", "24", "16"], "--fit-range: LO 24 must be below HI 16"),
+    (CLI, "convergence target error negative", ["convergence", "TMP/fakerun.nc", "--target", "-1"], "--target: -1 must be a finite error > 0"),
+    (CLI, "convergence of a run dataset", ["convergence", "TMP/fakerun.nc"], "not a sphverify study dataset"),
+    (CLI, "convergence of a file that is not netCDF", ["convergence", "TMP/foreign.nc"], "is not a readable netCDF file"),
+    (CLI, "run dataset whose config is not JSON", ["check", "TMP/badconfig.nc"], "is not a run configuration (not valid JSON)"),
+    (CLI, "--allow-unmatched with nothing matched", ["check", "TMP/fakerun.nc", "--allow-unmatched"], "nothing was checked"),
+    (CLI, "report thresholds file that does not exist", ["report", "--reports", "TMP/", "--thresholds", "TMP/missing.toml"], "--thresholds: thresholds: file"),
+    (CLI, "sweep scheduler that is no address", ["sweep", "studies/taylor_green_quick.toml", "--dry-run", "--scheduler", "nonsense"], "--scheduler: 'nonsense' is not a scheduler address"),
+    (CLI, "corrected viscosity on an inviscid case", ["run", "hydrostatic", "--viscosity", "corrected"], "--viscosity: corrected discretises the physical viscosity"),
+    (CLI, "output name too long for its temporary file", ["run", "taylor-green", "--out", "TMP/" + "x" * 242 + ".nc"], "the file name is 245 bytes; at most 233"),
+    (THRESH, "order threshold without min", '[[threshold]]\ncase = "taylor-green"\nmetric = "velocity_error_l1"\nstatistic = "observed_order"\norigin = "order"\nmax = 3.0\n', "min: required for an order threshold"),
+    (THRESH, "theory origin on a measured cost", '[[threshold]]\ncase = "taylor-green"\nmetric = "wall_time_s"\norigin = "theory"\nmax = 10.0\n', "wall_time_s is a measured cost"),
+    (STUDY, "refinement path whose h/dx law leaves the range", 'case = "taylor-green"\n[fixed]\nt_end = 0.01\n[sweep]\nresolution = [16]\nhdx = [1.5]\n[convergence]\nmetric = "velocity_error_l1"\n[[convergence.path]]\nname = "p"\nhdx_law = { coefficient = 2.0, exponent = 0.25 }\nresolutions = [16, 128]\n', "reference not given, so it is 1"),
 ]
 
 
@@ -242,6 +259,12 @@ def _make_fixtures(tmp_path, call) -> set:
             shutil.copy(sorted((REPO / "examples").glob("*.py"))[0], path)  # the README's example case
         elif name == "c.npz":
             np.savez(path, meta=np.array("{}"))
+        elif name in ("fakerun.nc", "badconfig.nc"):
+            import json
+
+            config = "{not json" if name == "badconfig.nc" else json.dumps({"case": "taylor-green", "resolution": 999})
+            write_dataset(xr.Dataset({"velocity_error_l1": ("time", [0.1, 0.2])}, coords={"time": [0.0, 1.0]},
+                                     attrs={"config": config, "status": "ok", "case": "taylor-green"}), path)
         made.add(name)
     return made
 
@@ -274,21 +297,38 @@ def test_truncated_dataset_is_refused(tmp_path):
         read_dataset(bad)
 
 
-def test_readme_lists_every_row():
-    text = (REPO / "README.md").read_text()
-    missing = [what for _w, what, _c, _f in BAD_INPUTS if f"| {what} |" not in text]
-    assert not missing, f"README bad-input table lacks: {missing}"
+DOC = REPO / "docs" / "bad_input.md"
+DOC_HEAD = """# Bad input
+
+Every row is a test (`tests/test_bad_input.py`, from whose `BAD_INPUTS` this file is generated:
+`python tests/test_bad_input.py > docs/bad_input.md`; the test suite checks that it is current).
+CLI errors are one line, exit code 2, before any work starts, and leave no output file. Study
+files and threshold files are validated the same way (unknown keys and bad values name the key).
+More faults of the same kind, each with its test, are in `tests/test_hardening.py` (files the
+toolkit did not write, hand-edited or stale datasets, user cases that misbehave).
+
+"""
+
+
+def test_bad_input_doc_is_generated_from_the_table():
+    assert DOC.read_text() == DOC_HEAD + markdown_table() + "\n", \
+        "docs/bad_input.md is out of date: python tests/test_bad_input.py > docs/bad_input.md"
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
 
 
 def markdown_table():
     rows = ["| where | invalid input | error (fragment) |", "|---|---|---|"]
     for where, what, call, fragment in BAD_INPUTS:
-        place = {CLI: "CLI `sphverify " + " ".join(call) + "`" if where == CLI else "",
+        shown = [a if len(a) <= 40 else a[:12] + "..." + a[-6:] for a in call] if where == CLI else []
+        place = {CLI: "CLI `sphverify " + " ".join(shown) + "`" if where == CLI else "",
                  STUDY: "study file (`sphverify sweep`)", THRESH: "thresholds file (`sphverify check`)",
                  CASEFILE: "case file (`sphverify run FILE.py`)", API: "Python API"}[where]
-        rows.append(f"| {place} | {what} | `{fragment}` |")
+        rows.append(f"| {_cell(place)} | {_cell(what)} | `{_cell(fragment)}` |")
     return "\n".join(rows)
 
 
 if __name__ == "__main__":
-    print(markdown_table())
+    print(DOC_HEAD + markdown_table())

@@ -575,3 +575,130 @@ def test_intact_study_is_read(tiny_study, monkeypatch, capsys):
     assert ds.attrs[DATA_HASH_ATTR] == data_hash(ds)
     monkeypatch.chdir(REPO)
     assert cli.main(["check", str(tiny_study)]) in (0, 1)
+
+
+# --------------------------------------------------------------------------------------------
+# every tool checks before it works (module entry points, cost, cache, sweep planning)
+
+
+@pytest.mark.parametrize("argv,fragment", [
+    (["--out", ""], "--out: an empty path"),
+    (["--out", "/proc/goals.nc"], "--out: cannot write in '/proc'"),
+    (["--out", "TMP/adir.nc"], "is a directory"),
+    (["--res", "16"], "unrecognized arguments: --res 16"),  # no abbreviation of --resolution
+    (["--resolution", "4000"], "--resolution: 4000 is out of range [16, 400]"),
+])
+def test_bench_goals_checks_its_options_before_the_benchmark(tmp_path, capsys, argv, fragment):
+    from sphverify import bench_goals
+
+    (tmp_path / "adir.nc").mkdir()
+    argv = [str(tmp_path / a[4:]) if a.startswith("TMP/") else a for a in argv]
+    code = cli.guarded_main(bench_goals.main, argv)
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and fragment in err, err
+
+
+@pytest.mark.parametrize("argv,fragment", [
+    (["--ours", "--resolution 4000"], "above the limit of 4,000,000 particles"),
+    (["--ours", "--mach 1e-7"], "above the limit of 1,000,000 steps"),
+    (["--ours", "--scheme 3 --diffusion antuono"], "--diffusion: antuono is defined for schemes 2 and 5"),
+    (["--ours", "--bogus 1"], "unrecognized arguments: --bogus"),
+    # PySPH's own step: 0.25 h / (c0 + U) = 1.4e-4 at nx 400, 1.76e6 steps to t = 100
+    (["--nx", "400", "30", "--t-end", "100"], "PySPH's run would take about 1,760,000 steps"),
+])
+def test_peer_checks_our_and_its_runs_before_installing(tmp_path, capsys, argv, fragment):
+    from sphverify import peer
+
+    venv = tmp_path / "venv"
+    code = peer.main([*argv, "--peer-venv", str(venv), "--work", str(tmp_path / "work"),
+                      "--out", str(tmp_path / "peer.nc")])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and fragment in err, err
+    assert not venv.exists() and not (tmp_path / "work").exists()  # nothing installed, nothing run
+
+
+def test_unwritable_cache_folder_is_one_line_before_work(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("SPHVERIFY_CACHE_DIR", "/proc/sphverify-cache")
+    monkeypatch.chdir(REPO)
+    code = cli.main(["run", "taylor-green", "--resolution", "16", "--t-end", "0.01", "--out", str(tmp_path / "r.nc")])
+    err = capsys.readouterr().err
+    assert code == 2 and "SPHVERIFY_CACHE_DIR" in err and len(err.strip().splitlines()) == 1, err
+    assert not list(tmp_path.iterdir())
+
+
+def test_failed_cache_write_leaves_no_empty_temporary(tmp_path, monkeypatch):
+    """A full disk while the solver writes a generated module: an OSError naming the folder,
+    and no 0-byte temporary file left in the cache."""
+    from solver import specialise
+
+    monkeypatch.setattr(specialise, "cache_dir", lambda: tmp_path)
+    monkeypatch.setattr(specialise, "_loaded", {})
+    real_fdopen = os.fdopen
+
+    class Full:
+        def __init__(self, fd):
+            self.f = real_fdopen(fd, "w")
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *a):
+            self.f.close()
+
+        def write(self, text):
+            raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "fdopen", lambda fd, mode="r": Full(fd))
+    with pytest.raises(OSError, match="cannot write the solver's generated code"):
+        specialise.specialise("solver.rhs_template", {})  # no bindings: a valid, never-cached module
+    assert not list(tmp_path.glob("*.tmp")) and not list(tmp_path.glob("_sphv_*"))
+
+
+def test_sweep_caps_its_default_output_count_as_run_does(tmp_path, monkeypatch, capsys):
+    """t_end 0.01 at resolution 16 is 2 steps: the default 50 outputs become 2 (as in `run`),
+    not a refusal of the study's own default."""
+    from sphverify.sweep import load_study, plan_runs
+
+    toml = tmp_path / "s.toml"
+    toml.write_text('case = "taylor-green"\n[fixed]\nt_end = 0.01\n[sweep]\nresolution = [16]\n')
+    monkeypatch.chdir(REPO)
+    assert cli.main(["sweep", str(toml), "--dry-run", "--output", str(tmp_path / "o")]) == 0, capsys.readouterr().err
+    (run,) = plan_runs(load_study(toml, output=tmp_path / "o"))
+    assert run.config.n_outputs == 2
+
+
+def test_study_name_of_any_script_is_accepted(tmp_path, monkeypatch, capsys):
+    toml = tmp_path / "s.toml"
+    toml.write_text('case = "taylor-green"\nname = "études_ß"\n[fixed]\nt_end = 0.01\nn_outputs = 1\n'
+                    '[sweep]\nresolution = [16]\n')
+    monkeypatch.chdir(REPO)
+    assert cli.main(["sweep", str(toml), "--dry-run", "--output", str(tmp_path / "o")]) == 0, capsys.readouterr().err
+    toml.write_text(toml.read_text().replace("études_ß", "../x"))
+    assert cli.main(["sweep", str(toml), "--dry-run", "--output", str(tmp_path / "o")]) == 2
+    assert "must be letters (of any script)" in capsys.readouterr().err
+
+
+def test_unreachable_scheduler_is_refused_before_any_run(tmp_path, monkeypatch, capsys):
+    toml = tmp_path / "s.toml"
+    toml.write_text('case = "taylor-green"\n[fixed]\nt_end = 0.01\nn_outputs = 1\n[sweep]\nresolution = [16]\n')
+    monkeypatch.chdir(REPO)
+    code = cli.main(["sweep", str(toml), "--output", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9"])
+    err = capsys.readouterr().err
+    assert code == 2 and "no Dask scheduler answers at 'tcp://127.0.0.1:9'" in err, err
+    assert not (tmp_path / "o" / "runs").exists()
+
+
+def test_stability_of_a_viscous_drop_uses_the_model_error(tmp_path, monkeypatch, capsys):
+    """The default stability study's drop with MG viscosity has no exact solution, so no
+    semi_axis_error_max: it is judged by its error against the viscous model (the case's
+    fallback metric, same 0.2 R bound) instead of crashing with a KeyError."""
+    from sphverify.stability import CASE_SETTINGS
+
+    assert CASE_SETTINGS["oscillating-drop"].metric_fallback == "semi_axis_model_error_max"
+    monkeypatch.chdir(REPO)
+    out = tmp_path / "stab.nc"
+    code = cli.main(["stability", "--cases", "oscillating-drop", "--schemes", "5", "--integrators", "rk4",
+                     "--viscosities", "mg", "--diffusions", "none", "--out", str(out), "--quiet"])
+    assert code == 0, capsys.readouterr().err
+    ds = xr.load_dataset(out)
+    assert ds.sizes and ds.attrs.get("written_by") == "sphverify"
