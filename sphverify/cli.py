@@ -190,6 +190,16 @@ def _default_outputs_within_steps(case, config):
     return default_outputs_within_steps(case, config)
 
 
+def user_code(fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` with ``sys.stdout`` sent to stderr: a case's own ``print``
+    (loading, setup, metrics) never mixes into the JSON line a command prints on stdout."""
+    with contextlib.redirect_stdout(sys.stderr):
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            sys.stderr.flush()
+
+
 def cmd_run(argv):
     from sphverify.startup import skip_dask_in_this_process
 
@@ -205,7 +215,7 @@ def cmd_run(argv):
     case = None
     if case_arg is not None:
         try:
-            case = load_case(case_arg)
+            case = user_code(load_case, case_arg)
             validate_case_parameters(case, source=case_arg)
         except ConfigError as e:
             if "-h" not in argv and "--help" not in argv:
@@ -214,12 +224,12 @@ def cmd_run(argv):
             case = None
     args = _run_parser(case).parse_args(argv)
     if case is None:  # --help with a bad case was handled by argparse; a bad case is an error
-        case = load_case(args.case)
+        case = user_code(load_case, args.case)
     values = {k: v for k, v in vars(args).items() if k not in RUN_FLAGS and v is not None}
-    config = RunConfig.build(case, **values)
+    config = user_code(RunConfig.build, case, **values)
     if "n_outputs" not in values:  # the default output count never asks for outputs between steps
-        config = _default_outputs_within_steps(case, config)
-    cost = check_cost(case, config, allow_large=args.allow_large)
+        config = user_code(_default_outputs_within_steps, case, config)
+    cost = user_code(check_cost, case, config, allow_large=args.allow_large)
     check_cache_folder()
     inputs = [args.case] if args.case.endswith(".py") else []
     if args.checkpoint and args.resume:
@@ -237,7 +247,8 @@ def cmd_run(argv):
     else:
         note_kept(f"nothing was written to {args.out} (use --checkpoint PATH.npz to keep partial runs)")
     progress = None if args.quiet else ProgressBar(label=case.name)
-    ds = run_case(case, config, progress=progress, checkpoint=None if checkpoint is None else str(checkpoint))
+    ds = user_code(run_case, case, config, progress=progress,
+                   checkpoint=None if checkpoint is None else str(checkpoint))
     bad = [m for m in ds.attrs.get("non_finite_metrics", "").split(", ") if m]  # listed by run_case
     write_dataset(ds, out)
     from sphverify.progress import clear_kept

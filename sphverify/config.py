@@ -327,6 +327,21 @@ def _available_memory_bytes() -> int | None:
 
 
 _PROBES: dict = {}
+# the last probe's Setup when the probe was the run's own configuration (resolution <= the probe
+# resolution, no perturbation): taken once by runner.build_simulation instead of a second setup
+_PROBE_SETUP: dict = {}
+
+
+def _setup_key(case, config) -> tuple:
+    import json
+
+    return (id(case), json.dumps(config.options, sort_keys=True, default=str),
+            json.dumps(config.case_params, sort_keys=True, default=str))
+
+
+def take_probe_setup(case, config):
+    """The cost probe's Setup of exactly ``config`` (once), else None."""
+    return _PROBE_SETUP.pop(_setup_key(case, config), None)
 
 
 def _probe(case, config: "RunConfig"):
@@ -342,8 +357,14 @@ def _probe(case, config: "RunConfig"):
         res = min(int(config.resolution), PROBE_RESOLUTION)
         probe = RunConfig(case.name, {**config.options, "resolution": res, "perturbation": 0.0},
                           dict(config.case_params))
-        setup = case.setup(probe)
+        from sphverify.cases.base import checked_setup
+
+        setup = checked_setup(case, probe)
         import numpy as np
+
+        _PROBE_SETUP.clear()
+        if probe.options == config.options:  # the run itself: build_simulation reuses this setup
+            _PROBE_SETUP[_setup_key(case, config)] = setup
 
         pos = setup.particles.pos
         rmax = float(np.max(np.hypot(pos[:, 0], pos[:, 1])))

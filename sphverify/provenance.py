@@ -57,11 +57,55 @@ def harness_hash() -> str:
     return _hash_files(files)
 
 
+def local_imports(path: Path) -> list[Path]:
+    """The Python files of the case file's own folder (tree) that it imports, directly or
+    through each other (``import helper``, ``from helper import f``, ``from pkg import mod``):
+    a change in one of them changes the case's numbers as much as a change in the case file."""
+    import ast
+
+    root = path.resolve().parent
+    seen, todo = [], [path.resolve()]
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        seen.append(f)
+        try:
+            tree = ast.parse(f.read_text(), filename=str(f))
+        except (OSError, SyntaxError, ValueError):
+            continue
+        names = []
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names += [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = f.parent if node.level else root
+                for _ in range(max(0, node.level - 1)):
+                    base = base.parent
+                mod = (node.module or "").split(".") if node.module else []
+                names += [(base, mod + [a.name]) for a in node.names] + [(base, mod)]
+                continue
+        for name in names:
+            base, parts = (root, name.split(".")) if isinstance(name, str) else name
+            for k in range(len(parts), 0, -1):  # the longest prefix that is a file of the folder
+                stem = base.joinpath(*parts[:k])
+                for cand in (stem.with_suffix(".py"), stem / "__init__.py"):
+                    if cand.is_file() and root in cand.resolve().parents:
+                        todo.append(cand.resolve())
+    return seen
+
+
 def case_file_hash(case_spec: str) -> str:
-    """Hash of a user case file ("builtin" for a built-in case: the harness hash covers it)."""
+    """Hash of a user case file and the local modules it imports (``local_imports``);
+    "builtin" for a built-in case (the harness hash covers it)."""
     path = Path(case_spec)
     if case_spec.endswith(".py") and path.is_file():
-        return _hash_files([path])
+        h = hashlib.sha1()
+        files = local_imports(path)
+        for f in files[:1] + sorted(files[1:]):  # the case file, then its modules by path
+            h.update(str(f.relative_to(path.resolve().parent)).encode())
+            h.update(f.read_bytes())
+        return h.hexdigest()[:16]
     return "builtin"
 
 

@@ -24,7 +24,7 @@ from solver import (
     kernel_from_name,
 )
 from solver.walls import MirrorWalls
-from sphverify.cases.base import Case
+from sphverify.cases.base import Case, checked_values
 from sphverify.config import RunConfig
 from sphverify.provenance import code_key, provenance
 
@@ -56,6 +56,11 @@ class CaseCodeFailed(Exception):
     def diagnosis(self, t: float) -> dict:
         import traceback
 
+        from sphverify.cases.base import CaseResultError
+
+        if isinstance(self.error, CaseResultError):  # a value of the wrong kind: where the method is
+            return {"reason": f"case {self.where} raised", "error": str(self.error), "file": self.error.file,
+                    "line": self.error.line, "time": float(t)}
         frames = traceback.extract_tb(self.error.__traceback__)
         frame = frames[-1] if frames else None
         return {"reason": f"case {self.where} raised", "error": f"{type(self.error).__name__}: {self.error}",
@@ -102,7 +107,11 @@ def label_variables(ds: xr.Dataset, case) -> xr.Dataset:
 
 def build_simulation(case: Case, config: RunConfig) -> Simulation:
     """The solver objects a configuration asks for (all checks happen in constructors)."""
-    setup = case.setup(config)
+    from sphverify.cases.base import checked_setup
+    from sphverify.config import take_probe_setup
+
+    # the cost probe's setup when it was this very configuration (a case's setup runs once)
+    setup = take_probe_setup(case, config) or checked_setup(case, config)
     eos_cls = LinearEOS if config.eos == "linear" else TaitEOS
     eos = eos_cls(c0=setup.c0, rho0=setup.rho0, background_pressure=config.background_pressure)
     viscosity = {
@@ -153,9 +162,13 @@ def run_case(case: Case, config: RunConfig, progress=None, checkpoint=None) -> x
     snapshots = []
     record_index = [0]
 
+    names = []
+
     def observer(s):
         try:
-            out = case.metrics(s, s.time, config)
+            # checked here, at the output that produced it: the series so far are kept
+            out = checked_values(case, "metrics", case.metrics(s, s.time, config), names or None)
+            names[:] = names or list(out)
         except Exception as e:  # the user's code: keep the series so far, say where it failed
             raise CaseCodeFailed("metrics", e) from e
         if record_index[0] in snap_at:
@@ -214,7 +227,7 @@ def _dataset(case, config, sim, times, records):
     if records:
         series = {k: ds[k].values for k in ds.data_vars}
         try:
-            summary = case.summary(times, series, config)
+            summary = checked_values(case, "summary", case.summary(times, series, config))
         except Exception as e:  # the series are kept; the run says where the summary failed
             summary, summary_failure = {}, CaseCodeFailed("summary", e).diagnosis(float(times[-1]))
         for k, v in summary.items():

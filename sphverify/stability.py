@@ -214,7 +214,9 @@ def probe_run(case, options: dict, setting: StabilityCase):
     cfg = RunConfig.build(case, **options)  # a ConfigError is the caller's mistake: propagate
     # outputs fall on steps, so the solver shrinks dt to t_end / (n_outputs * steps_per_output):
     # keep >= MIN_STEPS_PER_OUTPUT steps per output so that dt stays within 5 % of cfl h / c0
-    setup = case.setup(cfg)
+    from sphverify.cases.base import checked_setup
+
+    setup = checked_setup(case, cfg)
     n_acoustic = math.ceil(cfg.t_end / (cfg.resolved()["cfl"] * setup.h / setup.c0))
     n_out = max(1, min(cfg.n_outputs, n_acoustic // MIN_STEPS_PER_OUTPUT))
     if n_out != cfg.n_outputs:

@@ -107,6 +107,84 @@ class Case:
         return {}
 
 
+# --------------------------------------------------------------------------------------------
+# What a case's own code returns, checked where it is produced (a user case can return anything)
+
+
+class CaseResultError(ValueError):
+    """A case's ``setup``, ``metrics`` or ``summary`` returned something of the wrong kind;
+    ``file`` and ``line`` locate the method (the case file for a user case)."""
+
+    def __init__(self, case, method: str, message: str):
+        super().__init__(message)
+        self.method = method
+        self.file, self.line = _method_location(case, method)
+
+    def located(self) -> str:
+        return f"{self.file}, line {self.line}: {self}"
+
+
+def _method_location(case, method):
+    import inspect
+
+    fn = getattr(type(case), method, None)
+    try:
+        return inspect.getsourcefile(fn) or "?", inspect.getsourcelines(fn)[1]
+    except (TypeError, OSError):
+        return getattr(case, "source_file", "?"), 0
+
+
+def _real_number(case, method: str, name, value) -> float:
+    what = f"{method} value {name!r}"
+    if isinstance(value, (str, bytes)):
+        raise CaseResultError(case, method, f"{what} is a {type(value).__name__} ({str(value)[:30]!r}), "
+                                            "expected a real number")
+    try:
+        a = np.asarray(value)
+    except Exception:  # an object numpy cannot take
+        a = np.asarray(object())
+    if a.ndim != 0:
+        raise CaseResultError(case, method, f"{what} is an array of shape {a.shape}, expected one real number "
+                                            f"per {'output' if method == 'metrics' else 'run'}")
+    if a.dtype.kind not in "biuf":
+        raise CaseResultError(case, method, f"{what} is a {type(value).__name__} ({str(value)[:30]}), expected a "
+                                            "real number")
+    return float(a)
+
+
+def checked_values(case, method: str, values, names=None) -> dict:
+    """``values`` returned by the case's ``method`` ("metrics" or "summary"): a dict of
+    identifier -> real number, with the same names at every output when ``names`` is given
+    (the first output's); CaseResultError naming the method, the value and what is wrong."""
+    from collections.abc import Mapping
+
+    if not isinstance(values, Mapping):
+        raise CaseResultError(case, method, f"{method} returned a {type(values).__name__}, expected a dict of "
+                                            "name -> number")
+    out = {}
+    for k, v in values.items():
+        if not isinstance(k, str) or not k.isidentifier():
+            raise CaseResultError(case, method, f"{method} name {k!r} must be a string usable as a variable name")
+        out[k] = _real_number(case, method, k, v)
+    if names is not None and list(out) != list(names) and set(out) != set(names):
+        gone, new = sorted(set(names) - set(out)), sorted(set(out) - set(names))
+        raise CaseResultError(case, method, f"{method} names changed between outputs (missing now: "
+                                            f"{', '.join(gone) or '-'}; new: {', '.join(new) or '-'}); every output "
+                                            "must return the same names")
+    return out
+
+
+def checked_setup(case, config) -> "Setup":
+    """``case.setup(config)``, refused in one line (ConfigError with the file and line of the
+    case's ``setup``) when it does not return a Setup."""
+    s = case.setup(config)
+    if not isinstance(s, Setup):
+        e = CaseResultError(case, "setup", f"setup returned {type(s).__name__}, expected a "
+                                           "sphverify.cases.base.Setup(particles=..., box=..., h=..., dx=..., c0=...)")
+        raise ConfigError(e.located())
+    return s
+
+
 # the run diagnostics every case records (``Simulation.diagnostics``): long name, unit kind
 DIAGNOSTIC_VARIABLES = {
     "kinetic_energy": ("kinetic energy E_k = sum m |u|^2 / 2", "energy"),

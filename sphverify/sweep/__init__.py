@@ -227,13 +227,15 @@ def cli_main(argv: list[str]) -> int:
     if n_points is not None and n_points > MAX_STUDY_POINTS and not allow_large:
         raise ConfigError(f"{Path(args.study).name}: {n_points:,} study points, above the limit of "
                           f"{MAX_STUDY_POINTS:,}; pass --allow-large (or set SPHVERIFY_ALLOW_LARGE=1) to plan them")
-    study = load_study(args.study, output=args.output)
+    from sphverify.cli import user_code
+
+    study = user_code(load_study, args.study, output=args.output)  # a case file's prints go to stderr
     check_study_output(study, args.overwrite)
     jobs = check_parallelism(study, args.jobs, args.scheduler)
     check_scheduler(args.scheduler, connect=not args.dry_run)
-    planned = plan_runs(study, threads_per_run(study, jobs, args.scheduler is not None))
+    planned = user_code(plan_runs, study, threads_per_run(study, jobs, args.scheduler is not None))
     check_run_files(study, planned, args.overwrite)
-    check_study_cost(study, planned, allow_large)
+    user_code(check_study_cost, study, planned, allow_large)
     from sphverify.cli import check_cache_folder
 
     check_cache_folder()
@@ -243,7 +245,8 @@ def cli_main(argv: list[str]) -> int:
             print(f"{'done' if reason is None else 'todo'}  {run_path(study, run)}" + (f"  ({reason})" if reason else ""))
         return 0
     t0 = time.perf_counter()
-    result = run_study(study, jobs=args.jobs, scheduler=args.scheduler, force=args.force, progress=not args.quiet)
+    result = user_code(run_study, study, jobs=args.jobs, scheduler=args.scheduler, force=args.force,
+                       progress=not args.quiet)
     for name, reason in result.rerun_reasons.items():
         if reason not in ("missing", "forced"):
             print(f"sphverify: reran {name}: {reason}", file=sys.stderr)

@@ -378,7 +378,9 @@ def threads_per_run(study: Study, jobs: int, distributed: bool):
         return 1
 
     def per_run(config):
-        return threads_for(study.case.setup(config).particles.n, jobs=jobs, cores=cores)
+        from sphverify.cases.base import checked_setup
+
+        return threads_for(checked_setup(study.case, config).particles.n, jobs=jobs, cores=cores)
 
     return per_run
 
