@@ -99,7 +99,8 @@ RUN_OPTIONS: tuple[Option, ...] = (
     Option("cfl", None, float, "acoustic CFL number, dt = cfl h / c0 (default 0.5 for rk4, 0.25 for symplectic)",
            low=0.0, high=2.0, low_open=True),
     Option("resolution", 50, int, "particles per unit length", low=4, high=4000),
-    Option("hdx", 1.5, float, "smoothing length over particle spacing h/dx (>= the kernel's minimum)",
+    Option("hdx", 1.5, float, "smoothing length over particle spacing h/dx (at least the kernel's minimum: "
+           + ", ".join(f"{k} {v.min_hdx:g}" for k, v in KERNELS.items()) + ")",
            low=0.5, high=6.0),
     Option("t_end", None, float, "end time (default: the case's)", low=0.0, high=1e6, low_open=True),
     Option("n_outputs", 50, int, "number of output intervals", low=1, high=100000),
@@ -205,6 +206,9 @@ class RunConfig:
             raise ConfigError("--shift-correction: on needs --shifting delta-plus or ipst")
         if o["mass_init"] == "volume-matrix" and o["scheme"] != "1":
             raise ConfigError("--mass-init: volume-matrix applies to scheme 1 only")
+        if o["diffusion"] == "antuono-lagged" and (ALL_SCHEMES[o["scheme"]].corrected or o["viscosity"] == "corrected"):
+            raise ConfigError("--diffusion: antuono-lagged is built into the lecture schemes' force loop, not with the "
+                              "corrected scheme or --viscosity corrected; use antuono")
         if o["background_pressure"] > 0 and case.has_free_surface:
             raise ConfigError(
                 f"--background-pressure: must be 0 for case {case.name}, which has a free surface "
@@ -371,7 +375,7 @@ def _probe(case, config: "RunConfig"):
         force = setup.body_force.magnitude(rmax) if setup.body_force is not None else 0.0
         nu = setup.viscosity_mu / setup.rho0 if config.viscosity in ("mg", "morris") else 0.0
         _PROBES[key] = (len(pos) / res**2, setup.h * res, float(setup.c0), float(nu), float(force), rmax,
-                        float(setup.viscosity_mu))
+                        float(setup.viscosity_mu), bool(setup.walls))
     return _PROBES[key]
 
 
@@ -402,6 +406,24 @@ def estimate_cost(case, config: "RunConfig") -> RunCost:
                    hours=float(hours))
 
 
+def check_with_walls(case, config: "RunConfig", has_walls: bool, prefix: str = "") -> None:
+    """The combinations the solver refuses only when it is built (solver.simulation), checked
+    here before any work: options that need a periodic or free set on a case with walls."""
+    if not has_walls:
+        return
+    refused = [("mass_init", "volume-matrix", config.mass_init == "volume-matrix",
+                "the ghost masses mirror the fluid's"),
+               ("momentum_projection", "on", config.momentum_projection == "on",
+                "the walls exchange momentum with the fluid"),
+               ("shift_taylor_order", "2", config.shift_taylor_order == 2, "the Hessian pass has no ghost values"),
+               ("laplacian_order", "4", config.viscosity == "corrected" and config.laplacian_order == 4,
+                "its second pass would need a wall condition for lap u")]
+    for name, value, bad, why in refused:
+        if bad:
+            raise ConfigError(f"{prefix}--{name.replace('_', '-')}: {value} is not available for case {case.name}, "
+                              f"which has walls ({why})")
+
+
 def default_outputs_within_steps(case, config: "RunConfig") -> "RunConfig":
     """The default ``n_outputs`` lowered to the number of whole time steps in ``t_end`` when
     a short run has fewer steps than outputs (an explicit ``n_outputs`` is checked instead:
@@ -422,6 +444,7 @@ def check_cost(case, config: "RunConfig", allow_large: bool = False, where: str 
         raise ConfigError(f"{prefix}--viscosity: {config.viscosity} discretises the physical viscosity, and case "
                           f"{case.name} is inviscid with these parameters (mu = 0): it would change nothing; use "
                           "--viscosity none (or artificial)")
+    check_with_walls(case, config, _probe(case, config)[7], prefix)
     interval = config.t_end / config.n_outputs
     if interval < cost.dt * (1 - 1e-9):
         most = max(1, int(config.t_end / cost.dt))

@@ -167,6 +167,11 @@ BAD_INPUTS = [
     (CLI, "output name too long for its temporary file", ["run", "taylor-green", "--out", "TMP/" + "x" * 242 + ".nc"], "the file name is 245 bytes; at most 233"),
     (THRESH, "order threshold without min", '[[threshold]]\ncase = "taylor-green"\nmetric = "velocity_error_l1"\nstatistic = "observed_order"\norigin = "order"\nmax = 3.0\n', "min: required for an order threshold"),
     (THRESH, "theory origin on a measured cost", '[[threshold]]\ncase = "taylor-green"\nmetric = "wall_time_s"\norigin = "theory"\nmax = 10.0\n', "wall_time_s is a measured cost"),
+    (CLI, "volume-matrix masses on a case with walls", ["run", "hydrostatic", "--scheme", "1", "--mass-init", "volume-matrix"], "--mass-init: volume-matrix is not available for case hydrostatic, which has walls"),
+    (CLI, "momentum projection on a case with walls", ["run", "hydrostatic", "--scheme", "corrected", "--momentum-projection", "on"], "--momentum-projection: on is not available for case hydrostatic"),
+    (CLI, "second-order shifting correction with walls", ["run", "hydrostatic", "--shifting", "ipst", "--shift-taylor-order", "2"], "--shift-taylor-order: 2 is not available for case hydrostatic"),
+    (CLI, "lagged diffusion with the corrected scheme", ["run", "taylor-green", "--scheme", "corrected", "--diffusion", "antuono-lagged"], "--diffusion: antuono-lagged is built into the lecture schemes' force loop"),
+    (STUDY, "study point the solver would refuse at run time (not exit 3 later)", 'case = "hydrostatic"\n[fixed]\nscheme = "1"\n[sweep]\nmass_init = ["plain", "volume-matrix"]\n', "run mass_init=volume-matrix: --mass-init: volume-matrix is not available"),
     (STUDY, "refinement path whose h/dx law leaves the range", 'case = "taylor-green"\n[fixed]\nt_end = 0.01\n[sweep]\nresolution = [16]\nhdx = [1.5]\n[convergence]\nmetric = "velocity_error_l1"\n[[convergence.path]]\nname = "p"\nhdx_law = { coefficient = 2.0, exponent = 0.25 }\nresolutions = [16, 128]\n', "reference not given, so it is 1"),
 ]
 
@@ -295,6 +300,21 @@ def test_truncated_dataset_is_refused(tmp_path):
     bad.write_bytes(good.read_bytes()[:200])
     with pytest.raises(ValueError, match="is not a readable netCDF file"):
         read_dataset(bad)
+
+
+def test_documented_smallest_hdx_is_the_code_s():
+    """The kernels table of docs/schemes.md and the --hdx help state the minima the check
+    (RunConfig.validate) applies, kernel by kernel."""
+    import re
+
+    from solver.kernels import KERNELS
+    from sphverify.config import RUN_OPTIONS
+
+    rows = {m.group(1): float(m.group(2)) for m in
+            re.finditer(r"^\| `([a-z0-9-]+)`[^\n]*\| ([0-9.]+) \|$", (REPO / "docs" / "schemes.md").read_text(), re.M)}
+    assert rows == {name: k.min_hdx for name, k in KERNELS.items()}
+    help_text = next(o.help for o in RUN_OPTIONS if o.name == "hdx")
+    assert all(f"{name} {k.min_hdx:g}" in help_text for name, k in KERNELS.items())
 
 
 DOC = REPO / "docs" / "bad_input.md"
