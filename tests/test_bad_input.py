@@ -53,6 +53,7 @@ FIXTURES = {
     "c.npz": "an existing checkpoint",
     "fakerun.nc": "a run dataset of a configuration no threshold matches",
     "badconfig.nc": "a run dataset whose config attribute is not JSON",
+    "badcombined.nc": "a study dataset whose config variable is not JSON",
 }
 _CASE_HEAD = ("import numpy as np\nfrom solver import Box, Particles\n"
               "from sphverify.cases.base import Case, Setup, lattice\nfrom sphverify.config import Option\n")
@@ -160,6 +161,7 @@ BAD_INPUTS = [
     (CLI, "convergence of a run dataset", ["convergence", "TMP/fakerun.nc"], "not a sphverify study dataset"),
     (CLI, "convergence of a file that is not netCDF", ["convergence", "TMP/foreign.nc"], "is not a readable netCDF file"),
     (CLI, "run dataset whose config is not JSON", ["check", "TMP/badconfig.nc"], "is not a run configuration (not valid JSON)"),
+    (CLI, "study dataset whose config is not JSON", ["check", "TMP/badcombined.nc"], "is not a run configuration (not valid JSON)"),
     (CLI, "--allow-unmatched with nothing matched", ["check", "TMP/fakerun.nc", "--allow-unmatched"], "nothing was checked"),
     (CLI, "report thresholds file that does not exist", ["report", "--reports", "TMP/", "--thresholds", "TMP/missing.toml"], "--thresholds: thresholds: file"),
     (CLI, "sweep scheduler that is no address", ["sweep", "studies/taylor_green_quick.toml", "--dry-run", "--scheduler", "nonsense"], "--scheduler: 'nonsense' is not a scheduler address"),
@@ -264,6 +266,10 @@ def _make_fixtures(tmp_path, call) -> set:
             shutil.copy(sorted((REPO / "examples").glob("*.py"))[0], path)  # the README's example case
         elif name == "c.npz":
             np.savez(path, meta=np.array("{}"))
+        elif name == "badcombined.nc":
+            write_dataset(xr.Dataset({"status": ("resolution", np.array(["ok"], dtype=object)),
+                                      "config": ("resolution", np.array(["{oops"], dtype=object))},
+                                     coords={"resolution": [16]}, attrs={"study": "fake", "case": "taylor-green"}), path)
         elif name in ("fakerun.nc", "badconfig.nc"):
             import json
 

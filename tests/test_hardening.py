@@ -702,3 +702,12 @@ def test_stability_of_a_viscous_drop_uses_the_model_error(tmp_path, monkeypatch,
     assert code == 0, capsys.readouterr().err
     ds = xr.load_dataset(out)
     assert ds.sizes and ds.attrs.get("written_by") == "sphverify"
+
+
+def test_consistency_dataset_carries_version_and_commit(tmp_path):
+    import sphverify
+    from sphverify.consistency import write_study
+
+    write_study(xr.Dataset({"a": ("x", [1.0])}), tmp_path / "c.nc")
+    attrs = xr.load_dataset(tmp_path / "c.nc").attrs
+    assert attrs["sphverify_version"] == sphverify.__version__ and attrs["git_commit"]

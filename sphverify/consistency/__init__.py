@@ -64,7 +64,10 @@ def write_study(ds, path):
     """Write the dataset to netCDF atomically (temporary file in the same folder, then
     ``os.replace``): an interrupted run leaves the old file or none."""
     from sphverify.io import write_dataset
+    from sphverify.provenance import provenance
 
+    for key, value in provenance().items():  # version, commit, libraries, host, time
+        ds.attrs.setdefault(key, value)
     return write_dataset(ds, path)
 
 
