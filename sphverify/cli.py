@@ -236,6 +236,12 @@ def cmd_run(argv):
         inputs.append(args.checkpoint)
     out = check_output(args.out, "--out", (".nc",), overwrite=args.overwrite, inputs=inputs,
                        estimate_bytes=dataset_size_estimate(config, cost) * (3 if config.snapshots else 1))
+    if config.snapshots > 0:  # the VTK files beside the dataset: checked like any output
+        from sphverify.runner import vtk_path
+
+        for k in range(config.snapshots):
+            check_output(vtk_path(out.with_suffix(""), k), "--snapshots", (".vtu",), overwrite=args.overwrite,
+                         replace_own=True)
     checkpoint = _prepare_checkpoint(args, config, out)
     if checkpoint is not None:
         sidecar = _checkpoint_config_path(checkpoint)

@@ -272,6 +272,14 @@ def _snapshot_dataset(snapshots):
     return ds
 
 
+def vtk_path(stem, k: int):
+    """The VTK file of snapshot ``k`` of a run written to ``stem.nc``."""
+    from pathlib import Path
+
+    stem = Path(stem)
+    return stem.parent / f"{stem.name}_{k:03d}.vtu"
+
+
 def export_vtk(ds: xr.Dataset, stem) -> list:
     """Write each snapshot of ``ds`` as a VTK unstructured grid of vertices (``stem_NNN.vtu``,
     readable in ParaView) with meshio; returns the paths."""
@@ -289,7 +297,12 @@ def export_vtk(ds: xr.Dataset, stem) -> list:
             "velocity": np.column_stack([s.u.values, s.v.values, np.zeros(n)]),
             "pressure": s.pressure.values, "density": s.rho.values,
             "free_surface": s.free_surface.values.astype(np.int32)})
-        path = stem.parent / f"{stem.name}_{k:03d}.vtu"
-        mesh.write(path)
+        path = vtk_path(stem, k)
+        from sphverify.io import atomic_path
+        from sphverify.ownership import record
+
+        with atomic_path(path) as tmp:  # atomically, with the record that marks it as sphverify's
+            mesh.write(tmp, file_format="vtu")
+        record(path)
         paths.append(path)
     return paths

@@ -239,6 +239,8 @@ _TINY_STUDY = 'case = "taylor-green"\nname = "tiny"\n[fixed]\nt_end = 0.01\nn_ou
 # (command, argv with F for the foreign file and TMP/ for the test folder, the foreign file)
 WRITERS = [
     ("run", ["run", "taylor-green", "--resolution", "16", "--out", "F"], "notes.nc"),
+    ("run snapshots", ["run", "taylor-green", "--resolution", "16", "--snapshots", "2", "--out", "TMP/run.nc"],
+     "run_001.vtu"),
     ("report html", ["report", "--reports", "TMP/", "--out-html", "F"], "notes.html"),
     ("report pdf", ["report", "--reports", "TMP/", "--out-pdf", "F"], "thesis.pdf"),
     ("consistency table", ["consistency", "--quick", "--out", "TMP/c.nc", "--table", "F"], "notes.md"),
@@ -269,6 +271,8 @@ def test_every_writer_refuses_a_foreign_file_before_work(tmp_path, monkeypatch, 
 
     made = _foreign_files(tmp_path)
     target = tmp_path / foreign
+    if foreign.endswith(".vtu"):  # the user's own ParaView file where a snapshot would go
+        target.write_text("<VTKFile>mine</VTKFile>\n")
     if foreign.startswith("study/"):  # the sweep's folder holds only this one foreign file
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_bytes(made["convergence.csv" if foreign.endswith(".csv") else "notes.nc"])
