@@ -715,3 +715,23 @@ def test_consistency_dataset_carries_version_and_commit(tmp_path):
     write_study(xr.Dataset({"a": ("x", [1.0])}), tmp_path / "c.nc")
     attrs = xr.load_dataset(tmp_path / "c.nc").attrs
     assert attrs["sphverify_version"] == sphverify.__version__ and attrs["git_commit"]
+
+
+def test_a_convergence_table_from_before_the_records_beside_its_own_study_is_the_sweep_s(tmp_path, monkeypatch,
+                                                                                        capsys):
+    """Migration: convergence.csv without a sidecar in a folder whose combined.nc is this
+    study's (written_by, same study name) was written by the sweep; beside another study's
+    combined dataset, or with a sidecar that no longer matches, it is refused."""
+    out = tmp_path / "study"
+    (tmp_path / "tiny.toml").write_text(_TINY_STUDY)
+    write_dataset(xr.Dataset({"a": ("t", [1.0])}, attrs={"study": "tiny"}), out / "combined.nc")
+    (out / "convergence.csv").write_text("resolution,order\n16,2.0\n")
+    monkeypatch.chdir(REPO)
+    argv = ["sweep", str(tmp_path / "tiny.toml"), "--dry-run", "--output", str(out)]
+    assert cli.main(argv) == 0, capsys.readouterr().err
+    from sphverify.io import atomic_write
+
+    atomic_write(out / "convergence.csv", "resolution,order\n16,2.0\n", record=True)
+    (out / "convergence.csv").write_text("resolution,order\n16,1.0\n")  # edited after the sweep wrote it
+    assert cli.main(argv) == 2 and "convergence.csv' exists and was not written by sphverify" in \
+        capsys.readouterr().err

@@ -150,7 +150,15 @@ def check_study_output(study: Study, overwrite: bool):
         raise ConfigError(f"output: {str(out / RUNS_DIR)!r} is a file, not a folder")
     check_writable_folder(out, "output")
     combined = out / COMBINED_FILE
-    check_replace(out / CONVERGENCE_FILE, "output", overwrite=overwrite, dataset=False)
+    table = out / CONVERGENCE_FILE
+    from sphverify.ownership import is_ours, sidecar_path
+
+    # a convergence table from before the sidecar records existed, beside this study's own
+    # combined dataset (its provenance: written_by and the study's name) is the sweep's
+    legacy = (table.is_file() and not sidecar_path(table).exists() and is_ours(combined)
+              and _study_of(combined) == study.name)
+    if not legacy:
+        check_replace(table, "output", overwrite=overwrite, dataset=False)
     if combined.exists():
         check_output(combined, "output", (".nc",), replace_own=True, overwrite=overwrite)
         other = None
@@ -188,6 +196,15 @@ def check_scheduler(address, connect: bool) -> None:
         except Exception as e:  # OSError, TimeoutError, CommClosedError: none reachable
             raise ConfigError(f"--scheduler: no Dask scheduler answers at {address!r} "
                               f"({type(e).__name__}: {str(e).splitlines()[0][:120] if str(e) else ''})") from None
+
+
+def _study_of(combined) -> str | None:
+    with contextlib.suppress(Exception):
+        import netCDF4
+
+        with netCDF4.Dataset(combined) as d:
+            return str(d.getncattr("study")) if "study" in d.ncattrs() else None
+    return None
 
 
 def check_run_files(study: Study, runs, overwrite: bool):
