@@ -685,6 +685,9 @@ def test_study_name_of_any_script_is_accepted(tmp_path, monkeypatch, capsys):
 def test_unreachable_scheduler_is_refused_before_any_run(tmp_path, monkeypatch, capsys):
     toml = tmp_path / "s.toml"
     toml.write_text('case = "taylor-green"\n[fixed]\nt_end = 0.01\nn_outputs = 1\n[sweep]\nresolution = [16]\n')
+    import sphverify.sweep
+
+    monkeypatch.setattr(sphverify.sweep, "SCHEDULER_CONNECT_TIMEOUT_S", 1.0)  # nothing listens on port 9
     monkeypatch.chdir(REPO)
     code = cli.main(["sweep", str(toml), "--output", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9"])
     err = capsys.readouterr().err

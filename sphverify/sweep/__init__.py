@@ -178,6 +178,9 @@ def check_study_output(study: Study, overwrite: bool):
 _SCHEDULER_ADDRESS = re.compile(r"^((tcp|tls|ucx|ws|wss|inproc)://)?[A-Za-z0-9_.\-\[\]:]+:\d{1,5}$")
 
 
+SCHEDULER_CONNECT_TIMEOUT_S = 10.0  # a scheduler answers in milliseconds; 10 s allows a slow network
+
+
 def check_scheduler(address, connect: bool) -> None:
     """``--scheduler``: a well-formed address (and, with ``connect``, a scheduler that answers
     within 10 s), checked before any run; the one-line error names the address."""
@@ -191,7 +194,7 @@ def check_scheduler(address, connect: bool) -> None:
         raise ConfigError("--scheduler: needs dask.distributed (pip install 'dask[distributed]')") from None
     if connect:
         try:
-            with Client(address, timeout=10):
+            with Client(address, timeout=SCHEDULER_CONNECT_TIMEOUT_S):
                 pass
         except Exception as e:  # OSError, TimeoutError, CommClosedError: none reachable
             raise ConfigError(f"--scheduler: no Dask scheduler answers at {address!r} "
