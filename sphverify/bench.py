@@ -198,6 +198,14 @@ def main(argv=None):
                    help="instead: time one step on 1 vs 2 threads from 256 to 40000 particles (the thread policy's "
                         "measurement, solver.threads) and write it here")
     a = p.parse_args(argv)
+    from sphverify.config import ConfigError
+
+    if not 1 <= a.repeats <= 100:
+        raise ConfigError(f"--repeats: {a.repeats} is out of range [1, 100]")
+    cores = numba.config.NUMBA_NUM_THREADS
+    bad = [t for t in a.threads if not 1 <= t <= cores]
+    if bad:
+        raise ConfigError(f"--threads: {bad[0]} is out of range [1, {cores}] (the Numba threads available)")
     # before any timing: a regenerated benchmark replaces its own file only
     check_output(a.crossover or a.out, "--crossover" if a.crossover else "--out", (".nc",), overwrite=a.overwrite,
                  replace_own=True)

@@ -738,3 +738,17 @@ def test_a_convergence_table_from_before_the_records_beside_its_own_study_is_the
     (out / "convergence.csv").write_text("resolution,order\n16,1.0\n")  # edited after the sweep wrote it
     assert cli.main(argv) == 2 and "convergence.csv' exists and was not written by sphverify" in \
         capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv,fragment", [
+    (["--repeats", "0"], "--repeats: 0 is out of range [1, 100]"),
+    (["--threads", "99999"], "--threads: 99999 is out of range [1,"),
+    (["--repeat", "2"], "unrecognized arguments: --repeat 2"),
+])
+def test_bench_checks_its_options_before_timing(tmp_path, capsys, argv, fragment):
+    from sphverify import bench
+
+    code = cli.guarded_main(bench.main, [*argv, "--out", str(tmp_path / "b.nc")])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and fragment in err, err
+    assert not list(tmp_path.iterdir())
