@@ -193,7 +193,8 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--resolutions", type=int, nargs="+", default=[100, 200])
     p.add_argument("--hdx", type=float, nargs="+", default=[1.3, 2.0])
-    p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--threads", type=int, nargs="+", default=None,
+                   help="thread counts to time (default: 1 and 2, those the machine has)")
     p.add_argument("--crossover", metavar="FILE.nc", default=None,
                    help="instead: time one step on 1 vs 2 threads from 256 to 40000 particles (the thread policy's "
                         "measurement, solver.threads) and write it here")
@@ -203,6 +204,8 @@ def main(argv=None):
     if not 1 <= a.repeats <= 100:
         raise ConfigError(f"--repeats: {a.repeats} is out of range [1, 100]")
     cores = numba.config.NUMBA_NUM_THREADS
+    if a.threads is None:
+        a.threads = [t for t in (1, 2) if t <= cores]
     bad = [t for t in a.threads if not 1 <= t <= cores]
     if bad:
         raise ConfigError(f"--threads: {bad[0]} is out of range [1, {cores}] (the Numba threads available)")
