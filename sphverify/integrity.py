@@ -56,6 +56,20 @@ def data_hash(ds) -> str:
     return h.hexdigest()
 
 
+def stamp_data_hash(path) -> dict:
+    """Record ``data_hash`` in the netCDF file ``path`` as its readers will decode it (read
+    back, so that an encoding that changes values cannot make a fresh file look edited);
+    returns the attribute."""
+    import netCDF4
+    import xarray as xr
+
+    with xr.open_dataset(path) as back:
+        digest = data_hash(back.load())
+    with netCDF4.Dataset(path, "a") as nc:
+        nc.setncattr(DATA_HASH_ATTR, digest)
+    return {DATA_HASH_ATTR: digest}
+
+
 def file_hash(path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:

@@ -117,11 +117,12 @@ def write_dataset(ds: xr.Dataset, path) -> Path:
     except OSError as e:
         raise OutputError(f"cannot write {str(path)!r}: {e.strerror or e}") from None
     ds.attrs[WRITTEN_BY] = WRITTEN_BY_VALUE
-    from sphverify.integrity import DATA_HASH_ATTR, data_hash
-
-    ds.attrs[DATA_HASH_ATTR] = data_hash(ds)  # read_dataset refuses the file when its values change
+    ds.attrs.pop("data_sha256", None)  # a dataset read back: its old record is replaced below
     try:
         ds.to_netcdf(tmp)
+        from sphverify.integrity import stamp_data_hash
+
+        ds.attrs.update(stamp_data_hash(tmp))  # read_dataset refuses the file when its values change
         os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are meant to be shared
         os.replace(tmp, path)
     except BaseException as e:
@@ -188,7 +189,8 @@ def check_output(path, option: str, suffixes=(".nc",), *, overwrite: bool = Fals
     something: empty, the wrong kind (suffix), a directory, an input of the same command, an
     existing file sphverify did not write (``sphverify.ownership``: by its provenance record)
     or an existing dataset without ``overwrite`` (``replace_own``: regenerated artefacts such as
-    figures replace their own earlier version), a name too long for its temporary file, a folder that cannot be written, or less free space than ``estimate_bytes``.
+    figures replace their own earlier version), a name too long for its temporary file, a folder
+    that cannot be written, or less free space than ``estimate_bytes``.
     Creates nothing; returns the path."""
     text = os.fspath(path) if path is not None else ""
     if not str(text).strip():
