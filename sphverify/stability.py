@@ -326,7 +326,8 @@ def run_stability(cases=DEFAULT_CASES, schemes=tuple(SCHEMES), integrators=tuple
                         "case metric below its bound (see criteria)"),
             criteria=json.dumps({c: {"options": settings[c].options, "energy_scale": settings[c].energy_scale,
                                      "energy_fraction": settings[c].energy_fraction, "metric": settings[c].metric,
-                                     "metric_bound": settings[c].metric_bound, "note": settings[c].note}
+                                     "metric_bound": settings[c].metric_bound, "note": settings[c].note,
+                                     "metric_fallback": settings[c].metric_fallback}
                                  for c in cases}, sort_keys=True),
             thread_policy="solver.threads.threads_for per probe (threads: the most any probe used)",
             **provenance(max(threads_used)),

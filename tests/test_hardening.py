@@ -708,7 +708,9 @@ def test_stability_of_a_viscous_drop_uses_the_model_error(tmp_path, monkeypatch,
                      "--viscosities", "mg", "--diffusions", "none", "--out", str(out), "--quiet"])
     assert code == 0, capsys.readouterr().err
     ds = xr.load_dataset(out)
-    assert ds.sizes and ds.attrs.get("written_by") == "sphverify"
+    assert json.loads(ds.attrs["criteria"])["oscillating-drop"]["metric_fallback"] == "semi_axis_model_error_max"
+    # every probe was judged (stable or with a reason), and the limit is a CFL number
+    assert int(ds["n_probes"].item()) >= 1 and float(ds["max_stable_cfl"].item()) >= float(ds.attrs["cfl_min"])
 
 
 def test_consistency_dataset_carries_version_and_commit(tmp_path):
