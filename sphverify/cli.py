@@ -162,6 +162,9 @@ def _prepare_checkpoint(args, config, out) -> Path | None:
     elif path.exists():
         raise ConfigError(f"--checkpoint: {args.checkpoint!r} exists; pass --resume to continue from it, "
                           "or remove it to start over")
+    from sphverify.ownership import check_name_length
+
+    check_name_length(sidecar, "--checkpoint")  # its configuration record is the longer name
     check_writable_folder(path.parent, "--checkpoint")
     return path
 

@@ -166,6 +166,7 @@ BAD_INPUTS = [
     (CLI, "report thresholds file that does not exist", ["report", "--reports", "TMP/", "--thresholds", "TMP/missing.toml"], "--thresholds: thresholds: file"),
     (CLI, "sweep scheduler that is no address", ["sweep", "studies/taylor_green_quick.toml", "--dry-run", "--scheduler", "nonsense"], "--scheduler: 'nonsense' is not a scheduler address"),
     (CLI, "corrected viscosity on an inviscid case", ["run", "hydrostatic", "--viscosity", "corrected"], "--viscosity: corrected discretises the physical viscosity"),
+    (CLI, "checkpoint name too long for its configuration record", ["run", "taylor-green", "--checkpoint", "TMP/" + "c" * 230 + ".npz"], "--checkpoint: the file name is 246 bytes"),
     (CLI, "output name too long for its temporary file", ["run", "taylor-green", "--out", "TMP/" + "x" * 242 + ".nc"], "the file name is 245 bytes; at most 233"),
     (THRESH, "order threshold without min", '[[threshold]]\ncase = "taylor-green"\nmetric = "velocity_error_l1"\nstatistic = "observed_order"\norigin = "order"\nmax = 3.0\n', "min: required for an order threshold"),
     (THRESH, "theory origin on a measured cost", '[[threshold]]\ncase = "taylor-green"\nmetric = "wall_time_s"\norigin = "theory"\nmax = 10.0\n', "wall_time_s is a measured cost"),
