@@ -1,7 +1,9 @@
 """Faults beyond bad option values: errors by meaning at the top of the CLI, interruptions,
-outputs checked before work, cost estimates, checkpoints on the command line, sweep workers
-that die with their parent, stale temporaries, corrupt caches. Most tests run no solver; the
-few that do use tiny runs (resolution 8-16, a few steps)."""
+outputs checked before work, files the toolkit did not write (ownership by provenance, per
+command and file type), hand-edited, damaged or stale datasets (integrity records), cost
+estimates, checkpoints on the command line, sweep workers that die with their parent, stale
+temporaries, corrupt caches, module entry points (bench, bench_goals, peer) checking before they
+work. Most tests run no solver; the few that do use tiny runs (resolution 8-20, a few steps)."""
 import json
 import os
 import signal
