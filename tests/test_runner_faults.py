@@ -190,3 +190,21 @@ def test_a_local_helper_module_is_part_of_the_code_key(tmp_path):
     third = case_file_hash(str(case))
     (tmp_path / "unrelated.py").write_text("anything\n")  # not imported: no rerun
     assert len({first, second, third}) == 3 and case_file_hash(str(case)) == third
+
+
+def test_a_case_print_in_sweep_workers_stays_off_the_json_line(tmp_path):
+    """Two local worker processes run the case (its metrics print without a newline): the
+    sweep's stdout is exactly its JSON summary."""
+    import subprocess
+    import sys
+
+    f = _user_case(tmp_path)
+    toml = tmp_path / "s.toml"
+    toml.write_text(f'case = "{f.name}"\n[fixed]\nt_end = 0.01\nn_outputs = 1\nthreads = 1\n'
+                    '[sweep]\nresolution = [12, 14]\n')
+    r = subprocess.run([sys.executable, "-m", "sphverify.cli", "sweep", str(toml), "--jobs", "2", "--quiet",
+                        "--output", str(tmp_path / "out")], capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[0])
+    assert summary["runs"] == 2 and not summary["failed"] and len(r.stdout.strip().splitlines()) == 1, r.stdout
+    assert "progress of my case" in r.stderr

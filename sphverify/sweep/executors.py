@@ -23,12 +23,15 @@ def execute_run(task: dict) -> xr.Dataset:
     from sphverify.cases import load_case
     from sphverify.runner import run_case
 
+    from sphverify.cli import user_code
+
     config_json = json.dumps({"case": task["case"], **task["options"]}, sort_keys=True, default=str)
     try:
-        case = load_case(task["case"])
+        # the case's own prints go to stderr, in a worker process too: never onto the sweep's JSON line
+        case = user_code(load_case, task["case"])
         config = RunConfig.build(case, **task["options"])
         config_json = json.dumps(config.resolved(), sort_keys=True)
-        ds = run_case(case, config)
+        ds = user_code(run_case, case, config)
         ds.attrs.setdefault("error", "")
         return ds
     except Exception as e:  # recorded, not raised: the sweep must go on and keep the message
