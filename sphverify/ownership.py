@@ -165,7 +165,7 @@ def check_replace(path, option: str, *, overwrite: bool, dataset: bool) -> None:
     if overwrite:
         return
     if not is_ours(path):
-        how = ("its sidecar record is missing or its content changed since" if uses_sidecar(path)
+        how = ("no sphverify record matches its content" if uses_sidecar(path)
                else "it carries no sphverify mark in its metadata")
         raise OutputError(f"{option}: {text!r} exists and was not written by sphverify ({how}); "
                           "refusing to replace it: pass --overwrite, or choose another path")
