@@ -94,6 +94,25 @@ def dataset_size_estimate(config, cost) -> int:
     return 64_000 + (config.n_outputs + 1) * 40 * 8 + config.snapshots * cost.particles * 7 * 8
 
 
+# the generated solver modules and Numba's compiled code of one configuration: ~0.3-2 MB
+CACHE_NEEDS_BYTES = 16 << 20
+
+
+def check_cache_folder() -> Path:
+    """The solver's cache folder (``SPHVERIFY_CACHE_DIR`` or the per-user cache) exists or can
+    be made, can be written and has room, checked before any run (one line naming it)."""
+    from sphverify.io import OutputError, check_writable_folder
+
+    env = os.environ.get("SPHVERIFY_CACHE_DIR")
+    if env is not None and not env.strip():
+        raise OutputError("SPHVERIFY_CACHE_DIR: an empty path; unset it or give a writable folder")
+    base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "sphverify"
+    try:
+        return check_writable_folder(base, "SPHVERIFY_CACHE_DIR (the solver's cache folder)", CACHE_NEEDS_BYTES)
+    except OutputError as e:
+        raise OutputError(f"{e}; set SPHVERIFY_CACHE_DIR to a writable folder with free space") from None
+
+
 def _checkpoint_config_path(checkpoint: Path) -> Path:
     return checkpoint.with_name(checkpoint.name + ".config.json")
 
@@ -143,6 +162,9 @@ def _prepare_checkpoint(args, config, out) -> Path | None:
     elif path.exists():
         raise ConfigError(f"--checkpoint: {args.checkpoint!r} exists; pass --resume to continue from it, "
                           "or remove it to start over")
+    from sphverify.ownership import check_name_length
+
+    check_name_length(sidecar, "--checkpoint")  # its configuration record is the longer name
     check_writable_folder(path.parent, "--checkpoint")
     return path
 
@@ -165,16 +187,20 @@ def _positional_case(argv):
 
 
 def _default_outputs_within_steps(case, config):
-    """The default ``n_outputs`` lowered to the number of whole time steps in ``t_end`` when
-    a short run has fewer steps than outputs (an explicit ``--n-outputs`` is checked instead:
-    output times do not shrink the step)."""
-    import math
+    """``config.default_outputs_within_steps`` (kept under its old name)."""
+    from sphverify.config import default_outputs_within_steps
 
-    from sphverify.config import estimate_cost
+    return default_outputs_within_steps(case, config)
 
-    dt = estimate_cost(case, config).dt
-    most = max(1, math.floor(config.t_end / dt * (1 + 1e-9))) if math.isfinite(dt) and dt > 0 else config.n_outputs
-    return config if most >= config.n_outputs else config.replace(case, n_outputs=most)
+
+def user_code(fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` with ``sys.stdout`` sent to stderr: a case's own ``print``
+    (loading, setup, metrics) never mixes into the JSON line a command prints on stdout."""
+    with contextlib.redirect_stdout(sys.stderr):
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            sys.stderr.flush()
 
 
 def cmd_run(argv):
@@ -192,7 +218,7 @@ def cmd_run(argv):
     case = None
     if case_arg is not None:
         try:
-            case = load_case(case_arg)
+            case = user_code(load_case, case_arg)
             validate_case_parameters(case, source=case_arg)
         except ConfigError as e:
             if "-h" not in argv and "--help" not in argv:
@@ -201,17 +227,24 @@ def cmd_run(argv):
             case = None
     args = _run_parser(case).parse_args(argv)
     if case is None:  # --help with a bad case was handled by argparse; a bad case is an error
-        case = load_case(args.case)
+        case = user_code(load_case, args.case)
     values = {k: v for k, v in vars(args).items() if k not in RUN_FLAGS and v is not None}
-    config = RunConfig.build(case, **values)
+    config = user_code(RunConfig.build, case, **values)
     if "n_outputs" not in values:  # the default output count never asks for outputs between steps
-        config = _default_outputs_within_steps(case, config)
-    cost = check_cost(case, config, allow_large=args.allow_large)
+        config = user_code(_default_outputs_within_steps, case, config)
+    cost = user_code(check_cost, case, config, allow_large=args.allow_large)
+    check_cache_folder()
     inputs = [args.case] if args.case.endswith(".py") else []
     if args.checkpoint and args.resume:
         inputs.append(args.checkpoint)
     out = check_output(args.out, "--out", (".nc",), overwrite=args.overwrite, inputs=inputs,
                        estimate_bytes=dataset_size_estimate(config, cost) * (3 if config.snapshots else 1))
+    if config.snapshots > 0:  # the VTK files beside the dataset: checked like any output
+        from sphverify.runner import vtk_path
+
+        for k in range(config.snapshots):
+            check_output(vtk_path(out.with_suffix(""), k), "--snapshots", (".vtu",), overwrite=args.overwrite,
+                         replace_own=True)
     checkpoint = _prepare_checkpoint(args, config, out)
     if checkpoint is not None:
         sidecar = _checkpoint_config_path(checkpoint)
@@ -223,7 +256,8 @@ def cmd_run(argv):
     else:
         note_kept(f"nothing was written to {args.out} (use --checkpoint PATH.npz to keep partial runs)")
     progress = None if args.quiet else ProgressBar(label=case.name)
-    ds = run_case(case, config, progress=progress, checkpoint=None if checkpoint is None else str(checkpoint))
+    ds = user_code(run_case, case, config, progress=progress,
+                   checkpoint=None if checkpoint is None else str(checkpoint))
     bad = [m for m in ds.attrs.get("non_finite_metrics", "").split(", ") if m]  # listed by run_case
     write_dataset(ds, out)
     from sphverify.progress import clear_kept
@@ -513,13 +547,40 @@ def _main(argv):
     cmd, rest = argv[0], argv[1:]
     if cmd not in commands:
         return _error(f"unknown command {cmd!r}; choose from {', '.join(commands)}")
+
+    def call():
+        args = rest
+        if cmd in OUTPUT_OPTIONS:
+            overwrite = OVERWRITE_FLAG in args
+            args = [a for a in args if a != OVERWRITE_FLAG]
+            check_command_outputs(cmd, args, overwrite)
+        return commands[cmd](args)
+
+    return _classified(call)
+
+
+def guarded_main(fn, argv=None) -> int:
+    """A module entry point (``python -m sphverify.bench_goals ...``) with the command line's
+    rules: no abbreviations, errors by meaning (one line and exit 2 for bad input)."""
+    from sphverify.progress import clear_kept
+
+    clear_kept()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        code = _classified(lambda: fn(argv))
+        sys.stdout.flush()
+        return code
+    except BrokenPipeError:
+        _quiet_stdout()
+        return EXIT_BROKEN_PIPE
+
+
+def _classified(call) -> int:
+    """Run ``call()`` under strict argparse and signal handling; its exceptions by meaning
+    (module docstring)."""
     try:
         with strict_argparse(), signals_as_interrupts():
-            if cmd in OUTPUT_OPTIONS:
-                overwrite = OVERWRITE_FLAG in rest
-                rest = [a for a in rest if a != OVERWRITE_FLAG]
-                check_command_outputs(cmd, rest, overwrite)
-            return int(commands[cmd](rest) or 0)
+            return int(call() or 0)
     except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM/SIGHUP (Terminated)
         return _interrupted(e)
     except BrokenPipeError:

@@ -89,6 +89,9 @@ class StabilityCase:
     metric_bound: float  # stable needs metric < bound (in the metric's units)
     energy_fraction: float = ENERGY_FRACTION
     note: str = ""
+    # the metric of the configurations that have no ``metric`` (a viscous drop has no exact
+    # solution: its error against the viscous model, the case's workprecision_metric_fallback)
+    metric_fallback: str = ""
 
 
 def _case_settings() -> dict:
@@ -98,9 +101,11 @@ def _case_settings() -> dict:
 
     out = {}
     for name in builtin_cases():
-        probe = getattr(load_case(name), "stability_probe", None)
+        case = load_case(name)
+        probe = getattr(case, "stability_probe", None)
         if probe:
-            out[name] = StabilityCase(**probe)
+            fallback = probe.get("metric_fallback", getattr(case, "workprecision_metric_fallback", "") or "")
+            out[name] = StabilityCase(**{**probe, "metric_fallback": fallback})
     return out
 
 
@@ -189,10 +194,14 @@ def judge(ds: xr.Dataset, setting: StabilityCase, scale: float, t_end: float) ->
     if not worst <= setting.energy_fraction * scale:
         return False, (f"energy: max|residual| = {worst / scale:.3g} E_scale > {setting.energy_fraction:g} "
                        f"(E_scale {scale:.3g})")
-    m = ds[setting.metric].values
+    metric = setting.metric if setting.metric in ds else setting.metric_fallback
+    if metric not in ds:  # neither computed for this configuration: a bug of the case's probe
+        raise KeyError(f"stability metric {setting.metric!r} (or {setting.metric_fallback or 'no fallback'}) "
+                       f"is not among the run's variables")
+    m = ds[metric].values
     value = float(np.max(m)) if np.all(np.isfinite(m)) else math.inf
     if not value < setting.metric_bound:
-        return False, f"metric: {setting.metric} = {value:.3g} >= {setting.metric_bound:g}"
+        return False, f"metric: {metric} = {value:.3g} >= {setting.metric_bound:g}"
     return True, ""
 
 
@@ -205,7 +214,9 @@ def probe_run(case, options: dict, setting: StabilityCase):
     cfg = RunConfig.build(case, **options)  # a ConfigError is the caller's mistake: propagate
     # outputs fall on steps, so the solver shrinks dt to t_end / (n_outputs * steps_per_output):
     # keep >= MIN_STEPS_PER_OUTPUT steps per output so that dt stays within 5 % of cfl h / c0
-    setup = case.setup(cfg)
+    from sphverify.cases.base import checked_setup
+
+    setup = checked_setup(case, cfg)
     n_acoustic = math.ceil(cfg.t_end / (cfg.resolved()["cfl"] * setup.h / setup.c0))
     n_out = max(1, min(cfg.n_outputs, n_acoustic // MIN_STEPS_PER_OUTPUT))
     if n_out != cfg.n_outputs:
@@ -267,7 +278,7 @@ def run_stability(cases=DEFAULT_CASES, schemes=tuple(SCHEMES), integrators=tuple
     for c, extra in (case_options or {}).items():
         s = settings[c]
         settings[c] = StabilityCase({**s.options, **extra}, s.energy_scale, s.metric, s.metric_bound,
-                                    s.energy_fraction, s.note)
+                                    s.energy_fraction, s.note, s.metric_fallback)
     combos = list(combinations(schemes, integrators, viscosities, diffusions))
     hi_max = max(INTEGRATORS[i].max_cfl for i in integrators)
     max_probes = 2 + max(0, math.ceil(math.log2(max(hi_max - cfl_min, tol) / tol)) + 1)
@@ -315,7 +326,8 @@ def run_stability(cases=DEFAULT_CASES, schemes=tuple(SCHEMES), integrators=tuple
                         "case metric below its bound (see criteria)"),
             criteria=json.dumps({c: {"options": settings[c].options, "energy_scale": settings[c].energy_scale,
                                      "energy_fraction": settings[c].energy_fraction, "metric": settings[c].metric,
-                                     "metric_bound": settings[c].metric_bound, "note": settings[c].note}
+                                     "metric_bound": settings[c].metric_bound, "note": settings[c].note,
+                                     "metric_fallback": settings[c].metric_fallback}
                                  for c in cases}, sort_keys=True),
             thread_policy="solver.threads.threads_for per probe (threads: the most any probe used)",
             **provenance(max(threads_used)),

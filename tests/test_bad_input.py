@@ -51,6 +51,9 @@ FIXTURES = {
     "adir.nc": "a directory",
     "mycase.py": "a copy of the example case in examples/",
     "c.npz": "an existing checkpoint",
+    "fakerun.nc": "a run dataset of a configuration no threshold matches",
+    "badconfig.nc": "a run dataset whose config attribute is not JSON",
+    "badcombined.nc": "a study dataset whose config variable is not JSON",
 }
 _CASE_HEAD = ("import numpy as np\nfrom solver import Box, Particles\n"
               "from sphverify.cases.base import Case, Setup, lattice\nfrom sphverify.config import Option\n")
@@ -151,6 +154,28 @@ BAD_INPUTS = [
     (API, "boolean threads", lambda: _sim(threads=True), "threads: expected an integer in [1,"),
     (API, "more threads than available", lambda: _sim(threads=10**6), "threads: expected an integer in [1,"),
     (API, "infinite speed of sound", lambda: __import__("solver").LinearEOS(c0=float("inf")), "c0: speed of sound must be > 0 and finite"),
+    # second round: option ranges and combinations, inputs that are not what they claim
+    (CLI, "convergence fit range with NaN", ["convergence", "TMP/fakerun.nc", "--fit-range", "nan", "24"], "--fit-range: nan 24 must be two finite positive values"),
+    (CLI, "convergence fit range reversed", ["convergence", "TMP/fakerun.nc", "--fit-range", "24", "16"], "--fit-range: LO 24 must be below HI 16"),
+    (CLI, "convergence target error negative", ["convergence", "TMP/fakerun.nc", "--target", "-1"], "--target: -1 must be a finite error > 0"),
+    (CLI, "convergence of a run dataset", ["convergence", "TMP/fakerun.nc"], "not a sphverify study dataset"),
+    (CLI, "convergence of a file that is not netCDF", ["convergence", "TMP/foreign.nc"], "is not a readable netCDF file"),
+    (CLI, "run dataset whose config is not JSON", ["check", "TMP/badconfig.nc"], "is not a run configuration (not valid JSON)"),
+    (CLI, "study dataset whose config is not JSON", ["check", "TMP/badcombined.nc"], "is not a run configuration (not valid JSON)"),
+    (CLI, "--allow-unmatched with nothing matched", ["check", "TMP/fakerun.nc", "--allow-unmatched"], "nothing was checked"),
+    (CLI, "report thresholds file that does not exist", ["report", "--reports", "TMP/", "--thresholds", "TMP/missing.toml"], "--thresholds: thresholds: file"),
+    (CLI, "sweep scheduler that is no address", ["sweep", "studies/taylor_green_quick.toml", "--dry-run", "--scheduler", "nonsense"], "--scheduler: 'nonsense' is not a scheduler address"),
+    (CLI, "corrected viscosity on an inviscid case", ["run", "hydrostatic", "--viscosity", "corrected"], "--viscosity: corrected discretises the physical viscosity"),
+    (CLI, "checkpoint name too long for its configuration record", ["run", "taylor-green", "--checkpoint", "TMP/" + "c" * 230 + ".npz"], "--checkpoint: the file name is 246 bytes"),
+    (CLI, "output name too long for its temporary file", ["run", "taylor-green", "--out", "TMP/" + "x" * 242 + ".nc"], "the file name is 245 bytes; at most 233"),
+    (THRESH, "order threshold without min", '[[threshold]]\ncase = "taylor-green"\nmetric = "velocity_error_l1"\nstatistic = "observed_order"\norigin = "order"\nmax = 3.0\n', "min: required for an order threshold"),
+    (THRESH, "theory origin on a measured cost", '[[threshold]]\ncase = "taylor-green"\nmetric = "wall_time_s"\norigin = "theory"\nmax = 10.0\n', "wall_time_s is a measured cost"),
+    (CLI, "volume-matrix masses on a case with walls", ["run", "hydrostatic", "--scheme", "1", "--mass-init", "volume-matrix"], "--mass-init: volume-matrix is not available for case hydrostatic, which has walls"),
+    (CLI, "momentum projection on a case with walls", ["run", "hydrostatic", "--scheme", "corrected", "--momentum-projection", "on"], "--momentum-projection: on is not available for case hydrostatic"),
+    (CLI, "second-order shifting correction with walls", ["run", "hydrostatic", "--shifting", "ipst", "--shift-taylor-order", "2"], "--shift-taylor-order: 2 is not available for case hydrostatic"),
+    (CLI, "lagged diffusion with the corrected scheme", ["run", "taylor-green", "--scheme", "corrected", "--diffusion", "antuono-lagged"], "--diffusion: antuono-lagged is built into the lecture schemes' force loop"),
+    (STUDY, "study point the solver would refuse at run time (not exit 3 later)", 'case = "hydrostatic"\n[fixed]\nscheme = "1"\n[sweep]\nmass_init = ["plain", "volume-matrix"]\n', "run mass_init=volume-matrix: --mass-init: volume-matrix is not available"),
+    (STUDY, "refinement path whose h/dx law leaves the range", 'case = "taylor-green"\n[fixed]\nt_end = 0.01\n[sweep]\nresolution = [16]\nhdx = [1.5]\n[convergence]\nmetric = "velocity_error_l1"\n[[convergence.path]]\nname = "p"\nhdx_law = { coefficient = 2.0, exponent = 0.25 }\nresolutions = [16, 128]\n', "reference not given, so it is 1"),
 ]
 
 
@@ -242,6 +267,16 @@ def _make_fixtures(tmp_path, call) -> set:
             shutil.copy(sorted((REPO / "examples").glob("*.py"))[0], path)  # the README's example case
         elif name == "c.npz":
             np.savez(path, meta=np.array("{}"))
+        elif name == "badcombined.nc":
+            write_dataset(xr.Dataset({"status": ("resolution", np.array(["ok"], dtype=object)),
+                                      "config": ("resolution", np.array(["{oops"], dtype=object))},
+                                     coords={"resolution": [16]}, attrs={"study": "fake", "case": "taylor-green"}), path)
+        elif name in ("fakerun.nc", "badconfig.nc"):
+            import json
+
+            config = "{not json" if name == "badconfig.nc" else json.dumps({"case": "taylor-green", "resolution": 999})
+            write_dataset(xr.Dataset({"velocity_error_l1": ("time", [0.1, 0.2])}, coords={"time": [0.0, 1.0]},
+                                     attrs={"config": config, "status": "ok", "case": "taylor-green"}), path)
         made.add(name)
     return made
 
@@ -274,21 +309,53 @@ def test_truncated_dataset_is_refused(tmp_path):
         read_dataset(bad)
 
 
-def test_docs_list_every_row():
-    text = (REPO / "docs" / "bad_input.md").read_text()
-    missing = [what for _w, what, _c, _f in BAD_INPUTS if f"| {what} |" not in text]
-    assert not missing, f"docs/bad_input.md bad-input table lacks: {missing}"
+def test_documented_smallest_hdx_is_the_code_s():
+    """The kernels table of docs/schemes.md and the --hdx help state the minima the check
+    (RunConfig.validate) applies, kernel by kernel."""
+    import re
+
+    from solver.kernels import KERNELS
+    from sphverify.config import RUN_OPTIONS
+
+    rows = {m.group(1): float(m.group(2)) for m in
+            re.finditer(r"^\| `([a-z0-9-]+)`[^\n]*\| ([0-9.]+) \|$", (REPO / "docs" / "schemes.md").read_text(), re.M)}
+    assert rows == {name: k.min_hdx for name, k in KERNELS.items()}
+    help_text = next(o.help for o in RUN_OPTIONS if o.name == "hdx")
+    assert all(f"{name} {k.min_hdx:g}" in help_text for name, k in KERNELS.items())
+
+
+DOC = REPO / "docs" / "bad_input.md"
+DOC_HEAD = """# Bad input
+
+Every row is a test (`tests/test_bad_input.py`, from whose `BAD_INPUTS` this file is generated:
+`python tests/test_bad_input.py > docs/bad_input.md`; the test suite checks that it is current).
+CLI errors are one line, exit code 2, before any work starts, and leave no output file. Study
+files and threshold files are validated the same way (unknown keys and bad values name the key).
+More faults of the same kind, each with its test, are in `tests/test_hardening.py` (files the
+toolkit did not write, hand-edited or stale datasets, user cases that misbehave).
+
+"""
+
+
+def test_bad_input_doc_is_generated_from_the_table():
+    assert DOC.read_text() == DOC_HEAD + markdown_table() + "\n", \
+        "docs/bad_input.md is out of date: python tests/test_bad_input.py > docs/bad_input.md"
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
 
 
 def markdown_table():
     rows = ["| where | invalid input | error (fragment) |", "|---|---|---|"]
     for where, what, call, fragment in BAD_INPUTS:
-        place = {CLI: "CLI `sphverify " + " ".join(call) + "`" if where == CLI else "",
+        shown = [a if len(a) <= 40 else a[:12] + "..." + a[-6:] for a in call] if where == CLI else []
+        place = {CLI: "CLI `sphverify " + " ".join(shown) + "`" if where == CLI else "",
                  STUDY: "study file (`sphverify sweep`)", THRESH: "thresholds file (`sphverify check`)",
                  CASEFILE: "case file (`sphverify run FILE.py`)", API: "Python API"}[where]
-        rows.append(f"| {place} | {what} | `{fragment}` |")
+        rows.append(f"| {_cell(place)} | {_cell(what)} | `{_cell(fragment)}` |")
     return "\n".join(rows)
 
 
 if __name__ == "__main__":
-    print(markdown_table())
+    print(DOC_HEAD + markdown_table())

@@ -64,7 +64,10 @@ def write_study(ds, path):
     """Write the dataset to netCDF atomically (temporary file in the same folder, then
     ``os.replace``): an interrupted run leaves the old file or none."""
     from sphverify.io import write_dataset
+    from sphverify.provenance import provenance
 
+    for key, value in provenance().items():  # version, commit, libraries, host, time
+        ds.attrs.setdefault(key, value)
     return write_dataset(ds, path)
 
 
@@ -98,7 +101,7 @@ def run_cli(args) -> int:
     table_path = Path(args.table) if args.table else out.with_suffix(".md")
     from sphverify.io import atomic_write
 
-    atomic_write(table_path, table)
+    atomic_write(table_path, table, record=True)  # the sidecar that marks it as sphverify's
     print(table)
     print(f"wrote {out} and {table_path} ({ds.attrs['wall_time_s']:.1f} s)", file=sys.stderr)
     return 0

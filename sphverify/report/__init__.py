@@ -179,6 +179,8 @@ def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=
     for d in found.studies:
         try:
             studies.append(load_study_data(d))
+        except ConfigError:  # a damaged, edited or stale dataset: refused, never reported as empty
+            raise
         except Exception as e:
             if strict:
                 raise
@@ -198,6 +200,8 @@ def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=
 
     try:
         verdicts = all_rows(found.studies, by_file, found.consistency)
+    except ConfigError:  # a damaged, edited or stale dataset: refused, not "0 claims"
+        raise
     except Exception:
         if strict:
             raise
@@ -227,7 +231,7 @@ def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=
             ("work-precision", display_path(found.workprecision) if found.workprecision else "not run")]
 
     with _style(), atomic_path(pdf_path) as pdf_tmp:
-        pdf = PdfPages(pdf_tmp, metadata={"Title": title, "Creator": "sphverify.report"})
+        pdf = PdfPages(pdf_tmp, metadata={"Title": title, "Creator": "sphverify.report"})  # the ownership mark
         try:
             w = ReportWriter(pdf, title)
             _section(w, "Verdicts", verdict_section, verdicts, strict=strict, progress=steps)
@@ -264,7 +268,7 @@ def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=
               + f"<p class=\"summary\">{len(verdicts)} claims: {counts['PASS']} PASS, {counts['FAIL']} FAIL, "
               + f"{counts['INCONCLUSIVE']} INCONCLUSIVE &middot; generated {html.escape(now)} &middot; PDF version: "
               + f"{html.escape(os.path.relpath(pdf_path, html_path.parent))}</p></header>")
-    atomic_write(html_path, w.html_document(header).encode("utf-8"))
+    atomic_write(html_path, w.html_document(header).encode("utf-8"), record=True)  # + its ownership record
     return html_path, pdf_path
 
 
@@ -282,6 +286,13 @@ def cli_main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     if not Path(args.reports).is_dir():
         raise ConfigError(f"--reports: folder {args.reports!r} does not exist")
+    from sphverify.check import load_thresholds
+
+    for t in _resolve_thresholds(args.thresholds or DEFAULT_THRESHOLDS):
+        try:
+            load_thresholds(t)  # a missing or invalid file is refused before any work
+        except ConfigError as e:
+            raise ConfigError(f"--thresholds: {e}") from None
     html_path, pdf_path = build_report(args.reports, args.thresholds or DEFAULT_THRESHOLDS, args.out_html,
                                        args.out_pdf, progress=not args.quiet)
     print(json.dumps({"html": str(html_path), "pdf": str(pdf_path)}))

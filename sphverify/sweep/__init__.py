@@ -61,6 +61,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -72,7 +73,7 @@ except ModuleNotFoundError:  # Python 3.10: the same parser as a package
 
 from sphverify.config import ConfigError
 
-from .study import COMBINED_FILE, Study, check_parallelism, load_study, plan_runs, run_file_name, threads_per_run
+from .study import COMBINED_FILE, CONVERGENCE_FILE, RUNS_DIR, Study, check_parallelism, load_study, plan_runs, run_file_name, threads_per_run
 from .executors import rerun_reason, run_path, run_study
 from .combine import run_string
 
@@ -99,7 +100,8 @@ def _parser():
     p.add_argument("--allow-large", action="store_true",
                    help="run past the cost limits (study points, particles, memory, steps, hours; see README)")
     p.add_argument("--overwrite", action="store_true",
-                   help="write into an output folder that holds another study's combined dataset")
+                   help="write into an output folder that holds another study's combined dataset, or replace "
+                        "files there that sphverify did not write")
     return p
 
 
@@ -134,18 +136,31 @@ def count_study_points(path) -> int | None:
 
 def check_study_output(study: Study, overwrite: bool):
     """The output folder must be a writable folder (or creatable), and must not hold a
-    combined dataset of another study (or a file sphverify did not write) unless --overwrite."""
+    combined dataset of another study, or a combined dataset or convergence table sphverify
+    did not write (``sphverify.ownership``), unless --overwrite."""
     from sphverify.io import check_output, check_writable_folder
+    from sphverify.ownership import check_name_length, check_replace
 
     out = Path(study.output)
     if not str(study.output).strip():
         raise ConfigError("--output: an empty path; give a folder")
     if out.exists() and not out.is_dir():
         raise ConfigError(f"output: {str(out)!r} is a file, not a folder")
+    if (out / RUNS_DIR).exists() and not (out / RUNS_DIR).is_dir():
+        raise ConfigError(f"output: {str(out / RUNS_DIR)!r} is a file, not a folder")
     check_writable_folder(out, "output")
     combined = out / COMBINED_FILE
+    table = out / CONVERGENCE_FILE
+    from sphverify.ownership import is_ours, sidecar_path
+
+    # a convergence table from before the sidecar records existed, beside this study's own
+    # combined dataset (its provenance: written_by and the study's name) is the sweep's
+    legacy = (table.is_file() and not sidecar_path(table).exists() and is_ours(combined)
+              and _study_of(combined) == study.name)
+    if not legacy:
+        check_replace(table, "output", overwrite=overwrite, dataset=False)
     if combined.exists():
-        check_output(combined, "output", (".nc",), replace_own=True)  # refuses a file sphverify did not write
+        check_output(combined, "output", (".nc",), replace_own=True, overwrite=overwrite)
         other = None
         with contextlib.suppress(Exception):
             import netCDF4
@@ -155,6 +170,55 @@ def check_study_output(study: Study, overwrite: bool):
         if other is not None and other != study.name and not overwrite:
             raise ConfigError(f"output: {str(out)!r} holds the results of study {other!r}, not {study.name!r}; "
                               "choose another --output or pass --overwrite")
+    check_name_length(combined, "output")
+
+
+# a Dask scheduler address: tcp://host:port (or another of distributed's protocols), host:port,
+# or a scheduler file; anything else is refused before Dask is asked
+_SCHEDULER_ADDRESS = re.compile(r"^((tcp|tls|ucx|ws|wss|inproc)://)?[A-Za-z0-9_.\-\[\]:]+:\d{1,5}$")
+
+
+SCHEDULER_CONNECT_TIMEOUT_S = 10.0  # a scheduler answers in milliseconds; 10 s allows a slow network
+
+
+def check_scheduler(address, connect: bool) -> None:
+    """``--scheduler``: a well-formed address (and, with ``connect``, a scheduler that answers
+    within 10 s), checked before any run; the one-line error names the address."""
+    if address is None:
+        return
+    if not _SCHEDULER_ADDRESS.match(address):
+        raise ConfigError(f"--scheduler: {address!r} is not a scheduler address; give tcp://HOST:PORT or HOST:PORT")
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise ConfigError("--scheduler: needs dask.distributed (pip install 'dask[distributed]')") from None
+    if connect:
+        try:
+            with Client(address, timeout=SCHEDULER_CONNECT_TIMEOUT_S):
+                pass
+        except Exception as e:  # OSError, TimeoutError, CommClosedError: none reachable
+            raise ConfigError(f"--scheduler: no Dask scheduler answers at {address!r} "
+                              f"({type(e).__name__}: {str(e).splitlines()[0][:120] if str(e) else ''})") from None
+
+
+def _study_of(combined) -> str | None:
+    with contextlib.suppress(Exception):
+        import netCDF4
+
+        with netCDF4.Dataset(combined) as d:
+            return str(d.getncattr("study")) if "study" in d.ncattrs() else None
+    return None
+
+
+def check_run_files(study: Study, runs, overwrite: bool):
+    """Every run file the sweep will write: a name that fits the folder's limit, and no file at
+    its place that sphverify did not write (replaced only with --overwrite)."""
+    from sphverify.ownership import check_name_length, check_replace
+
+    for run in runs:
+        path = run_path(study, run)
+        check_name_length(path, "output")
+        check_replace(path, "output", overwrite=overwrite, dataset=False)
 
 
 def check_study_cost(study: Study, runs, allow_large: bool):
@@ -186,18 +250,26 @@ def cli_main(argv: list[str]) -> int:
     if n_points is not None and n_points > MAX_STUDY_POINTS and not allow_large:
         raise ConfigError(f"{Path(args.study).name}: {n_points:,} study points, above the limit of "
                           f"{MAX_STUDY_POINTS:,}; pass --allow-large (or set SPHVERIFY_ALLOW_LARGE=1) to plan them")
-    study = load_study(args.study, output=args.output)
+    from sphverify.cli import user_code
+
+    study = user_code(load_study, args.study, output=args.output)  # a case file's prints go to stderr
     check_study_output(study, args.overwrite)
     jobs = check_parallelism(study, args.jobs, args.scheduler)
-    planned = plan_runs(study, threads_per_run(study, jobs, args.scheduler is not None))
-    check_study_cost(study, planned, allow_large)
+    check_scheduler(args.scheduler, connect=not args.dry_run)
+    planned = user_code(plan_runs, study, threads_per_run(study, jobs, args.scheduler is not None))
+    check_run_files(study, planned, args.overwrite)
+    user_code(check_study_cost, study, planned, allow_large)
+    from sphverify.cli import check_cache_folder
+
+    check_cache_folder()
     if args.dry_run:
         for run in planned:
             reason = rerun_reason(run_path(study, run), run)
             print(f"{'done' if reason is None else 'todo'}  {run_path(study, run)}" + (f"  ({reason})" if reason else ""))
         return 0
     t0 = time.perf_counter()
-    result = run_study(study, jobs=args.jobs, scheduler=args.scheduler, force=args.force, progress=not args.quiet)
+    result = user_code(run_study, study, jobs=args.jobs, scheduler=args.scheduler, force=args.force,
+                       progress=not args.quiet)
     for name, reason in result.rerun_reasons.items():
         if reason not in ("missing", "forced"):
             print(f"sphverify: reran {name}: {reason}", file=sys.stderr)

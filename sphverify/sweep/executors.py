@@ -23,18 +23,21 @@ def execute_run(task: dict) -> xr.Dataset:
     from sphverify.cases import load_case
     from sphverify.runner import run_case
 
+    from sphverify.cli import user_code
+
     config_json = json.dumps({"case": task["case"], **task["options"]}, sort_keys=True, default=str)
     try:
         if task.get("runner"):  # another code's run, scored (sphverify.external.runners)
             from sphverify.external.runners import execute
 
-            ds = execute(task)
+            ds = user_code(execute, task)
             ds.attrs.setdefault("error", "")
             return ds
-        case = load_case(task["case"])
+        # the case's own prints go to stderr, in a worker process too: never onto the sweep's JSON line
+        case = user_code(load_case, task["case"])
         config = RunConfig.build(case, **task["options"])
         config_json = json.dumps(config.resolved(), sort_keys=True)
-        ds = run_case(case, config)
+        ds = user_code(run_case, case, config)
         ds.attrs.setdefault("error", "")
         return ds
     except Exception as e:  # recorded, not raised: the sweep must go on and keep the message
@@ -314,7 +317,10 @@ def run_study(study: Study, jobs: int | None = None, scheduler: str | None = Non
                 result.convergence = convergence_from_study(result.combined)
             except ValueError as e:
                 raise ConfigError(f"{study.source}: [convergence] {e} (the runs and {COMBINED_FILE} are saved)") from None
-            result.convergence.to_csv(study.output / CONVERGENCE_FILE, index=False)
+            from sphverify.io import atomic_write
+
+            # atomically, with the record that marks it as sphverify's (sphverify.ownership)
+            atomic_write(study.output / CONVERGENCE_FILE, result.convergence.to_csv(index=False), record=True)
     result.failed = [r.name for r in runs if run_string(result.combined, r.point) != "ok"]
     return result
 
