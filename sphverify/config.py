@@ -366,8 +366,9 @@ def estimate_cost(case, config: "RunConfig") -> RunCost:
     if force > 0:
         dts.append(0.25 * math.sqrt(h / force))
     dt = min(dts) if dts else math.inf
-    interval = config.t_end / config.n_outputs
-    steps = config.n_outputs * max(1, math.ceil(interval / dt)) if math.isfinite(dt) and dt > 0 else 0
+    # the solver's step count (Simulation.output_plan): whole steps of dt, and a last partial
+    # one to t_end; outputs never change it
+    steps = max(1, math.ceil(config.t_end / dt * (1 - 1e-9))) if math.isfinite(dt) and dt > 0 else 0
     reach = (kernel.support + (0.5 if config.skin is None else config.skin)) * config.hdx
     width = int(1.25 * math.pi * reach * reach) + 8
     memory = n * (BYTES_BASE + BYTES_PER_SLOT * width)

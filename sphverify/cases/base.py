@@ -179,6 +179,17 @@ def fit_exponential_rate(t: np.ndarray, y: np.ndarray) -> float:
     return float(np.polyfit(t[ok], np.log(y[ok]), 1)[0])
 
 
+def endpoint_exponential_rate(t: np.ndarray, y: np.ndarray) -> float:
+    """``log(y_last / y_first) / (t_last - t_first)``: the rate of ``y ~ e^{rate t}`` from the
+    first and the last sample, exact for an exponential and independent of the samples in
+    between (so of the number of outputs). NaN if either end is non-finite or <= 0."""
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    if t.size < 2 or not (np.isfinite(y[[0, -1]]).all() and y[0] > 0 and y[-1] > 0) or not t[-1] > t[0]:
+        return math.nan
+    return float(math.log(y[-1] / y[0]) / (t[-1] - t[0]))
+
+
 def check_resolution_fits(config, length: float, name: str = "domain"):
     """The periodic length must hold more than two kernel supports (minimum-image search)."""
     from solver.kernels import KERNELS

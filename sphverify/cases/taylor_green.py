@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from solver import Box, Particles
-from sphverify.cases.base import scales, Case, initial_density, Setup, check_resolution_fits, fit_exponential_rate, lattice, perturb
+from sphverify.cases.base import scales, Case, initial_density, Setup, check_resolution_fits, endpoint_exponential_rate, lattice, perturb
 from sphverify.config import Option
 from sphverify.references.taylor_green_compressible import base_step as reference_base_step
 from sphverify.references.taylor_green_compressible import reference_velocity
@@ -160,7 +160,9 @@ class TaylorGreen(Case):
         return out
 
     def summary(self, times, series, config):
-        rate = fit_exponential_rate(times, series["max_speed"])
+        # from the first and the last output (t = 0 and t_end): a fit over every output would
+        # change with the number of outputs, a result must not (docs/output_timing.md)
+        rate = endpoint_exponential_rate(times, series["max_speed"])
         b = self.decay_rate(config.re)
         return {"decay_rate": rate, "decay_rate_exact": b, "decay_rate_ratio": rate / b}
 

@@ -57,9 +57,13 @@ def combine_study(study: Study, runs: list[PlannedRun]) -> xr.Dataset:
         strings["code_key"][index] = str(ds.attrs.get("code_key", "unknown"))
         for name, value in run_scalars(ds).items():
             scalars.setdefault(name, np.full(shape, np.nan))[index] = value
-        for name, var in ds.data_vars.items():
+        # an output is at the step nearest its requested time (docs/output_timing.md): within
+        # half a step of its grid point, it is put there as recorded, and output_time says when
+        snap = 0.5 * float(ds.attrs.get("dt", 0.0)) / run.config.t_end * n_grid * (1 + 1e-9)
+        recorded = {"output_time": ds["time"]} if ds["time"].size else {}
+        for name, var in {**ds.data_vars, **recorded}.items():
             if var.dims == ("time",) and var.size:
-                values = _on_normalised_grid(ds["time"].values / run.config.t_end, var.values, grid, n_grid)
+                values = _on_normalised_grid(ds["time"].values / run.config.t_end, var.values, grid, n_grid, snap)
                 series.setdefault(name, np.full(shape + (grid.size,), np.nan))[index] = values
 
     dims = study.axes
@@ -74,6 +78,9 @@ def combine_study(study: Study, runs: list[PlannedRun]) -> xr.Dataset:
     combined = xr.Dataset(data, coords={**coords, "time": grid * t_ends[0] if single else grid})
     combined = combined.assign_coords(time_normalised=("time", grid))
     label_combined(combined, study.case, single)
+    if "output_time" in combined:
+        combined["output_time"].attrs.update(long_name="time of the step recorded at this output",
+                                             units=study.case.units.get("time", "unknown"))
     combined.attrs.update(_combined_attrs(study))
     ran = strings["status"] != STATUS_NOT_IN_STUDY
     commits = sorted({c for c in strings["git_commit"][ran] if c})
@@ -116,12 +123,13 @@ def label_combined(combined: xr.Dataset, case, physical_time: bool) -> xr.Datase
     return combined
 
 
-def _on_normalised_grid(s, values, grid, n_grid):
+def _on_normalised_grid(s, values, grid, n_grid, snap=1e-6):
     """``values`` at normalised times ``s`` interpolated onto ``grid`` (NaN outside the
-    recorded range); times within 1e-6 of a grid point are snapped to it so that identical
-    output times give the recorded values exactly, not rounding-perturbed interpolants."""
+    recorded range); times within ``snap`` grid intervals of a grid point (at least 1e-6; the
+    combiner passes half the run's step) are snapped to it, so that an output taken at the
+    step nearest its grid time gives its recorded value exactly, not an interpolant."""
     k = np.round(s * n_grid)
-    s = np.where(np.abs(s * n_grid - k) < 1e-6, k / n_grid, s)
+    s = np.where(np.abs(s * n_grid - k) < max(snap, 1e-6), k / n_grid, s)
     return np.interp(grid, s, values, left=np.nan, right=np.nan)
 
 
