@@ -79,9 +79,24 @@ class Particles:
     volume: np.ndarray
 
     def __post_init__(self):
+        for name in ("pos", "vel", "rho", "volume"):
+            value = getattr(self, name)
+            try:
+                value = np.asarray(value)
+            except (ValueError, TypeError):
+                raise ValueError(f"particles: {name} must be an array of real numbers") from None
+            if value.dtype.kind not in "biuf":  # complex would lose its imaginary part, objects fail later
+                raise ValueError(f"particles: {name} must hold real numbers, got dtype {value.dtype}")
+            setattr(self, name, value)
         self.pos = np.ascontiguousarray(self.pos, dtype=np.float64)
         self.vel = np.ascontiguousarray(self.vel, dtype=np.float64)
+        if self.pos.ndim != 2:
+            raise ValueError(f"particles: pos and vel must have shape (n, 2), got {self.pos.shape}, {self.vel.shape}")
         n = self.pos.shape[0]
+        for name in ("rho", "volume"):
+            if getattr(self, name).shape not in ((), (n,)):
+                raise ValueError(f"particles: {name} must be one number or one per particle ({n}), got shape "
+                                 f"{getattr(self, name).shape}")
         self.rho = np.ascontiguousarray(np.broadcast_to(self.rho, (n,)), dtype=np.float64)
         self.volume = np.ascontiguousarray(np.broadcast_to(self.volume, (n,)), dtype=np.float64)
         if self.pos.shape != (n, 2) or self.vel.shape != (n, 2):
@@ -276,6 +291,15 @@ class Simulation:
             raise ValueError("mass_init: 'volume-matrix' is not available with walls (ghost masses mirror the fluid)")
         if skin is not None and skin < 0:
             raise ValueError(f"skin: must be >= 0 (units of h), got {skin!r}")
+        for a in range(2):  # periodic axes wrap; elsewhere the cell grid spans the particles
+            if not box.periodic[a]:
+                out = np.flatnonzero((particles.pos[:, a] < box.lo[a]) | (particles.pos[:, a] > box.hi[a]))
+                if out.size:
+                    i = int(out[0])
+                    raise ValueError(
+                        f"particles: particle {i} at ({particles.pos[i, 0]:.6g}, {particles.pos[i, 1]:.6g}) is "
+                        f"outside the box's non-periodic axis {a}, [{box.lo[a]:g}, {box.hi[a]:g}] "
+                        f"({out.size} particle{'s' if out.size > 1 else ''} outside)")
         self.particles = particles
         self.box = box
         self.h = float(h)
