@@ -322,7 +322,7 @@ def study_axes(combined: xr.Dataset) -> list[str]:
 def default_paths(combined: xr.Dataset, against: str) -> list[RefinementPath]:
     """One path per line: every combination of the other axes' values."""
     axes = study_axes(combined)
-    others = [a for a in axes if a != against]
+    others = [a for a in axes if a != against and a != perturbation_axis(combined)]
     if not others:
         return [RefinementPath(name="all runs")]
     frame = combined["status"].to_dataframe().reset_index()
@@ -347,6 +347,7 @@ def path_points(combined: xr.Dataset, metric: str, against: str, path: Refinemen
     axes = study_axes(combined)
     if against not in axes:
         raise ConfigError(f"against: {against!r} is not a swept axis of the study ({', '.join(axes)})")
+    combined = nominal_member(combined)  # a perturbation axis: its unperturbed run only
     values = metric_values(combined, metric)
     frame = values.to_dataframe(name="value").reset_index()
     frame = frame[combined["status"].to_dataframe().reset_index()["status"].to_numpy() != "not_in_study"]
@@ -432,7 +433,82 @@ def convergence_from_study(combined: xr.Dataset) -> pd.DataFrame | None:
     s = convergence_settings(combined)
     if not s:
         return None
-    return convergence_table(combined, s["metric"], against=s.get("against", "resolution"), **fit_options(s))
+    return convergence_with_spread(combined, s["metric"], against=s.get("against", "resolution"), **fit_options(s))
+
+
+# --------------------------------------------------------------------------------------------
+# Sensitivity: a study's perturbation axis (a 1 % change of dt, lattice seeds)
+
+
+def perturbation_axis(combined: xr.Dataset) -> str | None:
+    """The study's perturbation axis (``[perturbation]``), or None."""
+    p = json.loads(combined.attrs.get("perturbation") or "{}")
+    return p.get("axis") if p.get("axis") in combined.dims else None
+
+
+def perturbation_member(combined: xr.Dataset, value) -> xr.Dataset:
+    """The runs of one value of the perturbation axis, as a study without that axis."""
+    axis = perturbation_axis(combined)
+    member = combined.sel({axis: value})
+    member = member.drop_vars(axis) if axis in member.coords else member
+    member.attrs = dict(combined.attrs)
+    member.attrs["axes"] = json.dumps([a for a in study_axes(combined) if a != axis])
+    member.attrs.pop("perturbation", None)
+    return member
+
+
+def nominal_member(combined: xr.Dataset) -> xr.Dataset:
+    """``combined`` itself, or its unperturbed member when it has a perturbation axis."""
+    if perturbation_axis(combined) is None:
+        return combined
+    return perturbation_member(combined, json.loads(combined.attrs["perturbation"])["nominal"])
+
+
+def convergence_with_spread(combined: xr.Dataset, metric: str, against: str = "resolution", **options) -> pd.DataFrame:
+    """``convergence_table`` of the unperturbed runs, with the sensitivity of each row over the
+    perturbation axis, when the study has one: the table is made for every member, and the
+    row gets ``order_spread`` (max - min of the members' orders), ``order_members``,
+    ``verdict_members`` and ``error_finest_spread`` (spread of the metric at the finest point
+    used). The spread rule: a PASS or FAIL that another member does not share is INCONCLUSIVE
+    (the verdict is decided by the perturbation, e.g. a 1 % change of the step, not by the
+    scheme). Without a perturbation axis: ``convergence_table`` unchanged."""
+    axis = perturbation_axis(combined)
+    if axis is None:
+        return convergence_table(combined, metric, against=against, **options)
+    p = json.loads(combined.attrs["perturbation"])
+    paths = options.pop("paths", None) or study_paths(combined, against)
+    members_data = {v: perturbation_member(combined, v) for v in p["values"]}
+    tables = {v: convergence_table(m, metric, against=against, paths=paths, **options)
+              for v, m in members_data.items()}
+    table = tables[p["nominal"]].copy()
+    spreads, members, verdicts, finest = [], [], [], []
+    for i, row in table.iterrows():
+        rows = {v: t.iloc[i] for v, t in tables.items()}
+        orders = [float(r["order"]) for r in rows.values()]
+        members.append(tuple(round(o, 6) for o in orders))
+        spreads.append(float(np.max(orders) - np.min(orders)) if np.all(np.isfinite(orders)) else math.nan)
+        verdicts.append(tuple(str(r["verdict"]) for r in rows.values()))
+        at = max(row["used"]) if row["used"] else None  # the finest resolution of the fit
+        vals = []
+        for m in members_data.values():
+            a, e = path_points(m, metric, against, paths[i])
+            hit = np.isclose(a, at) if at is not None else np.zeros(a.shape, bool)
+            vals.append(float(e[hit][0]) if hit.any() else math.nan)
+        finest.append(float(np.max(vals) - np.min(vals)) if np.all(np.isfinite(vals)) else math.nan)
+        decided = set(verdicts[-1]) - {INCONCLUSIVE}
+        if row["verdict"] in (PASS, FAIL) and set(verdicts[-1]) != {row["verdict"]}:
+            flips = ", ".join(f"{verdict} at {axis} = {v}" for v, verdict in zip(p["values"], verdicts[-1]))
+            table.at[i, "reason"] = (f"{row['verdict']} unperturbed, but {flips}: the perturbation decides it "
+                                     f"(order spread {spreads[-1]:.3g}); was: {row['reason']}")
+            table.at[i, "verdict"] = INCONCLUSIVE
+        elif row["verdict"] == INCONCLUSIVE and len(decided) > 1:
+            table.at[i, "reason"] = f"{row['reason']}; the members disagree ({', '.join(verdicts[-1])})"
+    table["perturbation_axis"] = axis
+    table["order_spread"] = spreads
+    table["order_members"] = members
+    table["verdict_members"] = verdicts
+    table["error_finest_spread"] = finest
+    return table
 
 
 def metric_kind(combined: xr.Dataset, metric: str) -> str:
@@ -584,6 +660,8 @@ with fewer than 3 points, a span under 2x, an error that does not fall, or no ex
 def format_order_table(table: pd.DataFrame) -> str:
     """The per-path fits with verdicts as text."""
     cols = [c for c in ORDER_COLUMNS if c in table.columns]
+    if "order_spread" in table.columns:  # a perturbation axis: the sensitivity beside the order
+        cols.insert(cols.index("order") + 1, "order_spread")
     return table[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}")
 
 

@@ -87,6 +87,31 @@ def combine_study(study: Study, runs: list[PlannedRun]) -> xr.Dataset:
     keys = sorted({c for c in strings["code_key"][ran] if c})
     combined.attrs.update(run_git_commits=json.dumps(commits), run_code_keys=json.dumps(keys),
                           mixed_provenance="yes" if len(keys) > 1 or len(commits) > 1 else "no")
+    add_spread(combined, getattr(study, "perturbation", None))
+    return combined
+
+
+SPREAD_SUFFIX = "_spread"
+
+
+def add_spread(combined: xr.Dataset, perturbation: dict | None) -> xr.Dataset:
+    """With a perturbation axis (``[perturbation]`` of the study): ``<scalar>_spread``, the
+    range max - min of every per-run scalar over the axis' values (NaN unless every member is
+    ok), beside the scalar itself, and the axis in the ``perturbation`` attribute."""
+    if not perturbation:
+        return combined
+    axis = perturbation["axis"]
+    combined.attrs["perturbation"] = json.dumps(perturbation)
+    ok = (combined["status"] == "ok").all(axis)
+    for name in [k for k, v in combined.data_vars.items() if axis in v.dims and "time" not in v.dims
+                 and v.dtype.kind == "f"]:
+        values = combined[name]
+        spread = (values.max(axis) - values.min(axis)).where(ok)
+        combined[name + SPREAD_SUFFIX] = spread
+        long_name = combined[name].attrs.get("long_name", name)
+        combined[name + SPREAD_SUFFIX].attrs.update(
+            long_name=f"spread (max - min) of {long_name} over {axis} = {perturbation['values']}",
+            units=combined[name].attrs.get("units", "1"))
     return combined
 
 

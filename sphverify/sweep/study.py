@@ -25,7 +25,15 @@ except ModuleNotFoundError:  # Python 3.10: the same parser as a package
 CLI_NAME = "sweep"
 
 
-STUDY_KEYS = ("case", "name", "description", "output", "fixed", "sweep", "combination", "convergence")
+STUDY_KEYS = ("case", "name", "description", "output", "fixed", "sweep", "combination", "convergence",
+              "perturbation")
+
+
+# the perturbation axis (``[perturbation]``, one key): ``dt_scale`` multiplies every run's time
+# step (through its CFL number; 1.0, the unperturbed run, must be among the values), or any
+# run option (e.g. ``seed`` of a lattice perturbation; the first value is the nominal run)
+DT_SCALE = "dt_scale"
+DT_SCALE_RANGE = (0.5, 2.0)
 
 
 CONVERGENCE_KEYS = ("metric", "against", "fit_range", "asymptotic_range", "order_tolerance", "floor_fraction",
@@ -72,6 +80,8 @@ class Study:
     output: Path
     description: str = ""
     convergence: dict | None = None
+    # {"axis", "values", "nominal"}: the axis whose runs are one result perturbed (spread)
+    perturbation: dict | None = None
     source: str = "study"  # the file name, for messages
     text: str = ""  # the TOML text, kept as provenance
 
@@ -130,9 +140,46 @@ def parse_study(data: dict, *, source="study", base_dir=".", default_name="study
     both = sorted(set(fixed) & set(axes))
     if both:
         raise ConfigError(f"{source}: {', '.join(both)} both fixed and swept; keep it in one of [fixed] / [sweep]")
+    perturbation = _perturbation_table(data.get("perturbation"), case, source, axes, fixed)
     convergence = _convergence_table(data.get("convergence"), axes, source, paths, fixed)
+    if perturbation is not None:
+        axis = perturbation["axis"]
+        axes = tuple(sorted(axes + (axis,)))
+        points = [{**p, axis: v} for p in points for v in perturbation["values"]]
     return Study(name=name, case_spec=case_spec, case=case, fixed=fixed, axes=axes, points=points,
-                 output=Path(out), description=description, convergence=convergence, source=source)
+                 output=Path(out), description=description, convergence=convergence, source=source,
+                 perturbation=perturbation)
+
+
+def _perturbation_table(table, case, source, axes, fixed) -> dict | None:
+    """``[perturbation]``: one key, a list of values; every point of the study is run once per
+    value, and the combined dataset reports the spread of each result over them."""
+    if table is None:
+        return None
+    where = f"{source}: [perturbation]"
+    if not isinstance(table, dict) or len(table) != 1:
+        raise ConfigError(f"{where}: expected one key with a list of values, e.g. dt_scale = [0.99, 1.0, 1.01] "
+                          "or seed = [1, 2, 3]")
+    (axis, values), = table.items()
+    if axis in axes or axis in fixed:
+        raise ConfigError(f"{where}: {axis} is swept or fixed already; a perturbation axis is a separate one")
+    if not isinstance(values, list) or len(values) < 2:
+        raise ConfigError(f"{where}: {axis}: expected a list of at least 2 values, got {values!r}")
+    if axis == DT_SCALE:
+        lo, hi = DT_SCALE_RANGE
+        for v in values:
+            if not _is_number(v) or not lo <= v <= hi:
+                raise ConfigError(f"{where}: dt_scale: expected numbers in [{lo:g}, {hi:g}], got {v!r}")
+        typed = [float(v) for v in values]
+        if 1.0 not in typed:
+            raise ConfigError(f"{where}: dt_scale: must include 1.0 (the unperturbed run), got {values!r}")
+        nominal = 1.0
+    else:
+        typed = [check_option_value(case, axis, v, f"{where} {axis}[{i}]") for i, v in enumerate(values)]
+        nominal = typed[0]
+    if len(set(typed)) != len(typed):
+        raise ConfigError(f"{where}: {axis}: repeated value in {values!r}")
+    return {"axis": axis, "values": typed, "nominal": nominal}
 
 
 def _require_string(data, key, source):
@@ -382,7 +429,10 @@ def plan_runs(study: Study, threads=None) -> list[PlannedRun]:
             raise ConfigError(f"{study.source}: points {names[name]} and {label} give the same run name {name}")
         names[name] = label
         try:
+            dt_scale = options.pop(DT_SCALE, None)
             config = RunConfig.build(study.case, **options)
+            if dt_scale is not None and dt_scale != 1.0:  # the nominal run stays the unperturbed one
+                config = _scaled_step(study, config, options, dt_scale)
             if callable(threads):  # threads_per_run: a function of the run's config
                 options["threads"] = threads(config)
                 config = RunConfig.build(study.case, **options)
@@ -390,6 +440,21 @@ def plan_runs(study: Study, threads=None) -> list[PlannedRun]:
             raise ConfigError(f"{study.source}: run {label}: {e}") from None
         runs.append(PlannedRun(name=name, point=point, options=options, config=config, case_spec=study.case_spec))
     return runs
+
+
+def _scaled_step(study: Study, config: RunConfig, options: dict, dt_scale: float) -> RunConfig:
+    """``config`` with its time step times ``dt_scale``: the CFL number scaled (the delta+
+    shift, a displacement per step, scales with it, so the physics per unit time is the same);
+    refused where another limit (viscous, body force) sets the step and the CFL would not move it."""
+    from sphverify.config import estimate_cost
+
+    options["cfl"] = config.resolved()["cfl"] * dt_scale
+    scaled = RunConfig.build(study.case, **options)
+    dt0, dt1 = estimate_cost(study.case, config).dt, estimate_cost(study.case, scaled).dt
+    if not math.isclose(dt1, dt0 * dt_scale, rel_tol=1e-9):
+        raise ConfigError(f"[perturbation] dt_scale: {dt_scale:g} changes the step from {dt0:.4g} to {dt1:.4g}, "
+                          f"not by {dt_scale:g}: the viscous or body-force limit sets it, not the CFL")
+    return scaled
 
 
 def check_parallelism(study: Study, jobs: int | None, scheduler: str | None) -> int:

@@ -1,0 +1,107 @@
+"""A study's perturbation axis (``[perturbation]``): each point run once per value, the
+combined dataset reports each scalar's spread beside it, and a convergence verdict that the
+perturbation flips is INCONCLUSIVE (sphverify.convergence.convergence_with_spread)."""
+import json
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from sphverify.config import ConfigError, estimate_cost
+from sphverify.convergence import INCONCLUSIVE, PASS, convergence_with_spread
+from sphverify.sweep.combine import add_spread
+from sphverify.sweep.study import parse_study, plan_runs
+
+BASE = {"case": "taylor-green", "fixed": {"scheme": "5", "t_end": 0.05, "n_outputs": 2, "threads": 1},
+        "sweep": {"resolution": [12, 16]}}
+
+
+def _study(**extra):
+    return parse_study({**BASE, **extra}, source="s.toml")
+
+
+def test_dt_scale_axis_scales_the_step_and_keeps_the_nominal_run():
+    study = _study(perturbation={"dt_scale": [0.99, 1.0, 1.01]})
+    assert study.axes == ("dt_scale", "resolution") and len(study.points) == 6
+    runs = {(r.point["resolution"], r.point["dt_scale"]): r for r in plan_runs(study)}
+    plain = {r.point["resolution"]: r for r in plan_runs(_study())}
+    for res in (12, 16):
+        # the unperturbed member is the study's run without the axis, option for option
+        assert runs[res, 1.0].config.resolved() == plain[res].config.resolved()
+        dt0 = estimate_cost(study.case, runs[res, 1.0].config).dt
+        for scale in (0.99, 1.01):  # the step itself moves by the factor (through the CFL, 0.5 for RK4)
+            cfg = runs[res, scale].config
+            assert cfg.resolved()["cfl"] == pytest.approx(0.5 * scale, rel=1e-15)
+            assert estimate_cost(study.case, cfg).dt == pytest.approx(dt0 * scale, rel=1e-12)
+
+
+@pytest.mark.parametrize("table, fragment", [
+    ({"dt_scale": [0.99, 1.01]}, "dt_scale: must include 1.0"),
+    ({"dt_scale": [1.0]}, "expected a list of at least 2 values"),
+    ({"dt_scale": [1.0, 5.0]}, "dt_scale: expected numbers in [0.5, 2]"),
+    ({"dt_scale": [1.0, 1.01], "seed": [1, 2]}, "expected one key"),
+    ({"resolution": [12, 16]}, "resolution is swept or fixed already"),
+    ({"seed": [1, 1]}, "repeated value"),
+])
+def test_bad_perturbation_tables_are_refused(table, fragment):
+    with pytest.raises(ConfigError, match=None) as e:
+        _study(perturbation=table)
+    assert fragment in str(e.value) and "[perturbation]" in str(e.value)
+
+
+def test_dt_scale_is_refused_where_the_cfl_does_not_set_the_step():
+    """Re 1: the viscous limit 0.125 h^2 / nu (1.1e-3 at res 16) is below the acoustic
+    0.5 h / c0 (4.7e-3), so scaling the CFL would not scale dt: refused, not a silent no-op."""
+    study = _study(perturbation={"dt_scale": [1.0, 1.01]}, fixed={**BASE["fixed"], "re": 1.0})
+    with pytest.raises(ConfigError, match="the viscous or body-force limit sets it"):
+        plan_runs(study)
+
+
+def _combined(errors: dict, status=None):
+    """A combined dataset over resolution x dt_scale with ``final_velocity_error_l1`` =
+    ``errors[scale]`` (one value per resolution 16, 32, 64)."""
+    scales = sorted(errors)
+    res = [16, 32, 64]
+    values = np.array([errors[s] for s in scales], float)
+    st = np.full(values.shape, "ok", dtype=object) if status is None else status
+    ds = xr.Dataset({"final_velocity_error_l1": (("dt_scale", "resolution"), values),
+                     "status": (("dt_scale", "resolution"), st)},
+                    coords={"dt_scale": scales, "resolution": res})
+    p = {"axis": "dt_scale", "values": scales, "nominal": 1.0}
+    ds.attrs.update(axes=json.dumps(["dt_scale", "resolution"]), fixed="{}",
+                    convergence=json.dumps({"metric": "velocity_error_l1", "expected_order": 2.0}))
+    return add_spread(ds, p)
+
+
+def test_spread_is_reported_beside_each_scalar():
+    e = {0.99: [4e-2, 1e-2, 2.5e-3], 1.0: [4e-2, 1e-2, 2.4e-3], 1.01: [4.1e-2, 1e-2, 2.6e-3]}
+    ds = _combined(e)
+    assert np.allclose(ds["final_velocity_error_l1_spread"].values, [1e-3, 0.0, 2e-4], rtol=1e-12, atol=1e-18)
+    status = np.full((3, 3), "ok", dtype=object)
+    status[2, 1] = "unstable"  # a member that did not finish: no spread to report
+    ds = _combined(e, status)
+    assert math.isnan(float(ds["final_velocity_error_l1_spread"].sel(resolution=32)))
+
+
+def test_a_verdict_the_step_perturbation_flips_is_inconclusive():
+    """Unperturbed: errors 4x per halving, order 2.0 >= 1.8, PASS. At dt_scale 1.01 the finest
+    error is 2.5x higher (a chaotic event at the finest point): least-squares order 1.34 over
+    the fixed range, FAIL. So the verdict is INCONCLUSIVE, with the orders and their spread."""
+    good = [4e-2, 1e-2, 2.5e-3]
+    bad = [4e-2, 1e-2, 6.25e-3]
+    ds = _combined({0.99: good, 1.0: good, 1.01: bad})
+    row = convergence_with_spread(ds, "velocity_error_l1", expected_order=2.0, fit_range=(16, 64)).iloc[0]
+    flipped_order = np.polyfit(np.log(1.0 / np.array([16, 32, 64])), np.log(bad), 1)[0]
+    assert flipped_order < 1.8
+    assert row["order_members"] == pytest.approx((2.0, 2.0, flipped_order), abs=1e-6)
+    assert row["order_spread"] == pytest.approx(2.0 - flipped_order, abs=1e-6)
+    assert row["verdict_members"] == ("PASS", "PASS", "FAIL")
+    assert row["verdict"] == INCONCLUSIVE and "FAIL at dt_scale = 1.01" in row["reason"]
+    assert row["error_finest_spread"] == pytest.approx(6.25e-3 - 2.5e-3, rel=1e-12)
+
+    # every member passes: the verdict stands, with its spread
+    ds = _combined({0.99: [4e-2, 1e-2, 2.6e-3], 1.0: good, 1.01: [4e-2, 1e-2, 2.4e-3]})
+    row = convergence_with_spread(ds, "velocity_error_l1", expected_order=2.0, fit_range=(16, 64)).iloc[0]
+    assert row["verdict"] == PASS and row["order"] == pytest.approx(2.0, abs=1e-9)
+    assert 0 < row["order_spread"] < 0.1
