@@ -24,14 +24,18 @@ STUDIES = Path(__file__).resolve().parent.parent / "studies"
 def test_taylor_green_converges_along_h_dx075_path(tmp_path):
     """Quinlan et al. (2006): along h ~ dx^(1 - eps) the smoothing error O(h^2) falls as
     dx^(2 (1 - eps)) = dx^1.5 for eps = 0.25, with the dx/h error falling as well. The verdict
-    (order >= 1.5 - 0.2) is the toolkit's own. Measured 2026-12-16: order 1.45 over resolutions
-    16, 24, 32 (local orders 1.45, 1.46), L1 0.056 / 0.031 / 0.021 at t = 1."""
+    (order >= 1.5 - 0.2) is the toolkit's own, and holds under the study's 1 % change of the
+    time step (its perturbation axis: a verdict that flips is INCONCLUSIVE). Measured
+    2026-12-19 (the step no longer set by the outputs): order 1.449, spread 0.021 over dt x
+    0.99 / 1 / 1.01, over resolutions 16, 24, 32 (local orders 1.09, 2.01), L1 0.0562 / 0.0361 /
+    0.0202 at t = 1 (spreads 2.4e-4 / 7.8e-4 / 1.6e-4)."""
     study = load_study(STUDIES / "taylor_green_path_quick.toml", output=tmp_path / "tg")
     result = run_study(study, progress=False)
     assert not result.failed
     row = convergence_from_study(result.combined).iloc[0]
     assert row["verdict"] == PASS, row["reason"]
     assert 1.3 <= row["order"] <= 2.5  # a jump above 2.5 would be as suspicious as a drop
+    assert row["verdict_members"] == ("PASS", "PASS", "PASS")  # dt x 0.99, 1, 1.01
 
 
 def _run(case, **options):
