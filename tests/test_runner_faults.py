@@ -15,7 +15,7 @@ from sphverify.cases.base import Case, Setup, lattice
 
 class Faulty(Case):
     name = "faulty-shear"
-    default_t_end = 0.01
+    default_t_end = 0.05  # 8 steps of 0.00625 (0.5 h / c0 at res 12): 4 outputs every 2 steps
 
     def setup(self, config):
         n = config.resolution
@@ -59,10 +59,10 @@ def test_a_failing_summary_keeps_the_series(tmp_path):
 
 
 def test_a_failing_metric_keeps_the_outputs_before_it(tmp_path):
-    ds, _ = _run(tmp_path, after=0.004, summary=False)
+    ds, _ = _run(tmp_path, after=0.02, summary=False)
     assert ds.attrs["status"] == "error"
     failure = json.loads(ds.attrs["failure"])
     assert failure["reason"] == "case metrics raised" and "metric broke" in failure["error"]
-    assert 0.004 < failure["time"] <= 0.006
-    # outputs every 0.0025: t = 0 and 0.0025 are recorded, the metric raises at t = 0.005
-    assert ds["speed"].size == 2 and list(ds["time"].values) == pytest.approx([0.0, 0.0025])
+    assert 0.02 < failure["time"] <= 0.026
+    # outputs every 0.0125 (2 steps): t = 0 and 0.0125 are recorded, the metric raises at t = 0.025
+    assert ds["speed"].size == 2 and list(ds["time"].values) == pytest.approx([0.0, 0.0125])

@@ -17,7 +17,10 @@ def test_snapshots_are_written_for_xarray_and_paraview(tmp_path):
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr
     ds = xr.open_dataset(out)
-    assert ds.sizes["snapshot"] == 3 and np.allclose(ds.snapshot_time.values, [0.0, 0.25, 0.5])
+    # the outputs' recorded times: the step nearest 0.25 (within half a step), t_end exactly
+    assert ds.sizes["snapshot"] == 3 and np.allclose(ds.snapshot_time.values, [0.0, 0.25, 0.5], rtol=0,
+                                                     atol=0.5 * ds.attrs["dt"])
+    assert ds.snapshot_time.values[-1] == 0.5 and np.array_equal(ds.snapshot_time.values[1:2], ds.time.values[2:3])
     n = ds.attrs["n_particles"]
     assert ds.x.shape == (3, n)
     # t = 0 is the initial layout, in the original particle order: u = A0 x exactly
