@@ -202,7 +202,7 @@ def run_workprecision(cases=DEFAULTS["cases"], schemes=DEFAULTS["schemes"], reso
     front mask ``on_front`` and the cheapest run for ``target_error`` (a float for every
     case, or {case: float}; default ``DEFAULT_TARGET``)."""
     from sphverify.cases import load_case
-    from sphverify.config import RunConfig
+    from sphverify.config import RunConfig, estimate_cost
     from sphverify.provenance import provenance
     from sphverify.runner import run_case
 
@@ -245,7 +245,13 @@ def run_workprecision(cases=DEFAULTS["cases"], schemes=DEFAULTS["schemes"], reso
         for r in resolutions[c]:
             kw = {**CASE_OPTIONS.get(c, {}), **(case_options or {}).get(c, {}), **options,
                   "scheme": s, "resolution": int(r), "hdx": hdx}
-            configs[(a, b, all_res.index(int(r)), k)] = (case, RunConfig.build(case, **kw))
+            cfg = RunConfig.build(case, **kw)
+            # outputs never shrink the step: no more output intervals than whole steps
+            dt = estimate_cost(case, cfg).dt
+            most = max(1, math.floor(cfg.t_end / dt * (1 + 1e-9))) if math.isfinite(dt) and dt > 0 else cfg.n_outputs
+            if most < cfg.n_outputs:
+                cfg = cfg.replace(case, n_outputs=most)
+            configs[(a, b, all_res.index(int(r)), k)] = (case, cfg)
     load_before = os.getloadavg()
     t_study = time.perf_counter()
     for idx, (case, cfg) in configs.items():
