@@ -92,6 +92,7 @@ def combine_study(study: Study, runs: list[PlannedRun]) -> xr.Dataset:
 
 
 SPREAD_SUFFIX = "_spread"
+NOT_RESULTS = ("wall_time_s", "run_time_s")  # costs under the load of the moment: no spread
 
 
 def add_spread(combined: xr.Dataset, perturbation: dict | None) -> xr.Dataset:
@@ -104,7 +105,7 @@ def add_spread(combined: xr.Dataset, perturbation: dict | None) -> xr.Dataset:
     combined.attrs["perturbation"] = json.dumps(perturbation)
     ok = (combined["status"] == "ok").all(axis)
     for name in [k for k, v in combined.data_vars.items() if axis in v.dims and "time" not in v.dims
-                 and v.dtype.kind == "f"]:
+                 and v.dtype.kind == "f" and k not in NOT_RESULTS]:
         values = combined[name]
         spread = (values.max(axis) - values.min(axis)).where(ok)
         combined[name + SPREAD_SUFFIX] = spread
