@@ -60,7 +60,7 @@ def combine_study(study: Study, runs: list[PlannedRun]) -> xr.Dataset:
         # an output is at the step nearest its requested time (docs/output_timing.md): within
         # half a step of its grid point, it is put there as recorded, and output_time says when
         snap = 0.5 * float(ds.attrs.get("dt", 0.0)) / run.config.t_end * n_grid * (1 + 1e-9)
-        recorded = {"output_time": ds["time"]} if ds["time"].size else {}
+        recorded = {"output_time": ds["time"]} if "time" in ds.coords and ds["time"].size else {}
         for name, var in {**ds.data_vars, **recorded}.items():
             if var.dims == ("time",) and var.size:
                 values = _on_normalised_grid(ds["time"].values / run.config.t_end, var.values, grid, n_grid, snap)
