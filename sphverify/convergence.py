@@ -501,6 +501,11 @@ def convergence_with_spread(combined: xr.Dataset, metric: str, against: str = "r
             table.at[i, "reason"] = (f"{row['verdict']} unperturbed, but {flips}: the perturbation decides it "
                                      f"(order spread {spreads[-1]:.3g}); was: {row['reason']}")
             table.at[i, "verdict"] = INCONCLUSIVE
+        elif row["verdict"] in (PASS, FAIL):  # the spread beside the verdict wherever the reason is shown
+            members_text = " / ".join(f"{o:.3g}" for o in members[-1])
+            table.at[i, "reason"] = (f"{row['reason']}; order {members_text} at {axis} = "
+                                     f"{' / '.join(str(v) for v in p['values'])} (spread {spreads[-1]:.3g}): "
+                                     f"{row['verdict']} at every one")
         elif row["verdict"] == INCONCLUSIVE and len(decided) > 1:
             table.at[i, "reason"] = f"{row['reason']}; the members disagree ({', '.join(verdicts[-1])})"
     table["perturbation_axis"] = axis
@@ -692,7 +697,7 @@ def cli_main(argv: list[str]) -> int:
     against = args.against or settings.get("against", "resolution")
     fit_range = args.fit_range or settings.get("asymptotic_range") or settings.get("fit_range")
     same_metric = metric == settings.get("metric")
-    table = convergence_table(combined, metric, against, fit_range=fit_range,
+    table = convergence_with_spread(combined, metric, against, fit_range=fit_range,
                               order_tolerance=settings.get("order_tolerance", DEFAULT_ORDER_TOLERANCE),
                               expected_order=settings.get("expected_order") if same_metric else None,
                               min_order=settings.get("min_order") if same_metric else None,

@@ -104,4 +104,5 @@ def test_a_verdict_the_step_perturbation_flips_is_inconclusive():
     ds = _combined({0.99: [4e-2, 1e-2, 2.6e-3], 1.0: good, 1.01: [4e-2, 1e-2, 2.4e-3]})
     row = convergence_with_spread(ds, "velocity_error_l1", expected_order=2.0, fit_range=(16, 64)).iloc[0]
     assert row["verdict"] == PASS and row["order"] == pytest.approx(2.0, abs=1e-9)
+    assert "at dt_scale = 0.99 / 1.0 / 1.01" in row["reason"] and "PASS at every one" in row["reason"]
     assert 0 < row["order_spread"] < 0.1
