@@ -106,3 +106,18 @@ def test_a_verdict_the_step_perturbation_flips_is_inconclusive():
     assert row["verdict"] == PASS and row["order"] == pytest.approx(2.0, abs=1e-9)
     assert "at dt_scale = 0.99 / 1.0 / 1.01" in row["reason"] and "PASS at every one" in row["reason"]
     assert 0 < row["order_spread"] < 0.1
+
+
+def test_seed_axis_perturbs_the_lattice_by_its_amplitude():
+    """``seed = [1, 2, 3]`` with a fixed ``perturbation = 1e-6`` (fraction of dx): three runs
+    per point, nominal the first seed; their initial lattices differ by at most 1e-6 dx per
+    coordinate (the amplitude), and are not the same."""
+    study = _study(perturbation={"seed": [1, 2, 3]}, fixed={**BASE["fixed"], "perturbation": 1e-6})
+    assert study.perturbation["nominal"] == 1 and study.axes == ("resolution", "seed")
+    runs = [r for r in plan_runs(study) if r.point["resolution"] == 16]
+    pos = [study.case.setup(r.config).particles.pos for r in runs]
+    dx = 1.0 / 16
+    for p in pos[1:]:
+        d = np.abs(p - pos[0])
+        d = np.minimum(d, 1.0 - d)  # periodic unit box
+        assert 0 < d.max() <= 2e-6 * dx * (1 + 1e-9)
