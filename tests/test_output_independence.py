@@ -108,3 +108,18 @@ def test_resume_with_a_last_partial_step_is_bitwise(tmp_path):
     for a in ("pos", "vel", "q"):
         assert np.array_equal(getattr(resumed.state, a), getattr(ref.state, a)), a
     assert resumed.time == ref.time == 0.25
+
+
+def test_symplectic_with_a_partial_step_is_output_independent():
+    """The Verlet scheme carries its last evaluation into the next step (first same as last):
+    valid for a step of any length, so the partial step changes nothing either. dt = 0.25 h /
+    c0 = 0.00234375: t_end 0.25 is 106 steps and 2/3 of one."""
+    case = load_case("taylor-green")
+    finals = []
+    for n in (3, 50):
+        ds = run_case(case, RunConfig.build(case, n_outputs=n, integrator="symplectic", **OPTIONS))
+        assert ds.attrs["status"] == "ok" and ds.attrs["n_steps"] == 107
+        finals.append(ds)
+    for field in ("x", "y", "u", "v", "rho"):
+        assert np.array_equal(finals[0][field].values[-1], finals[1][field].values[-1]), field
+    assert float(finals[0].energy_balance_residual[-1]) == float(finals[1].energy_balance_residual[-1])
