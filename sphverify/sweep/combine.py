@@ -61,9 +61,13 @@ def combine_study(study: Study, runs: list[PlannedRun]) -> xr.Dataset:
         strings["code_key"][index] = str(ds.attrs.get("code_key", "unknown"))
         for name, value in run_scalars(ds).items():
             scalars.setdefault(name, np.full(shape, np.nan))[index] = value
-        for name, var in ds.data_vars.items():
+        # an output is at the step nearest its requested time (docs/output_timing.md): within
+        # half a step of its grid point, it is put there as recorded, and output_time says when
+        snap = 0.5 * float(ds.attrs.get("dt", 0.0)) / run.config.t_end * n_grid * (1 + 1e-9)
+        recorded = {"output_time": ds["time"]} if "time" in ds.coords and ds["time"].size else {}
+        for name, var in {**ds.data_vars, **recorded}.items():
             if var.dims == ("time",) and var.size:
-                values = _on_normalised_grid(ds["time"].values / run.config.t_end, var.values, grid, n_grid)
+                values = _on_normalised_grid(ds["time"].values / run.config.t_end, var.values, grid, n_grid, snap)
                 series.setdefault(name, np.full(shape + (grid.size,), np.nan))[index] = values
 
     dims = study.axes
@@ -78,6 +82,9 @@ def combine_study(study: Study, runs: list[PlannedRun]) -> xr.Dataset:
     combined = xr.Dataset(data, coords={**coords, "time": grid * t_ends[0] if single else grid})
     combined = combined.assign_coords(time_normalised=("time", grid))
     label_combined(combined, study.case, single)
+    if "output_time" in combined:
+        combined["output_time"].attrs.update(long_name="time of the step recorded at this output",
+                                             units=study.case.units.get("time", "unknown"))
     combined.attrs.update(_combined_attrs(study))
     ran = strings["status"] != STATUS_NOT_IN_STUDY
     commits = sorted({c for c in strings["git_commit"][ran] if c})
@@ -87,6 +94,32 @@ def combine_study(study: Study, runs: list[PlannedRun]) -> xr.Dataset:
     # the run files it was built from, so that a reader can tell a combination whose runs
     # changed since (sphverify.integrity.read_combined)
     combined.attrs[RUN_HASHES_ATTR] = json.dumps(run_hashes, sort_keys=True)
+    add_spread(combined, getattr(study, "perturbation", None))
+    return combined
+
+
+SPREAD_SUFFIX = "_spread"
+NOT_RESULTS = ("wall_time_s", "run_time_s")  # costs under the load of the moment: no spread
+
+
+def add_spread(combined: xr.Dataset, perturbation: dict | None) -> xr.Dataset:
+    """With a perturbation axis (``[perturbation]`` of the study): ``<scalar>_spread``, the
+    range max - min of every per-run scalar over the axis' values (NaN unless every member is
+    ok), beside the scalar itself, and the axis in the ``perturbation`` attribute."""
+    if not perturbation:
+        return combined
+    axis = perturbation["axis"]
+    combined.attrs["perturbation"] = json.dumps(perturbation)
+    ok = (combined["status"] == "ok").all(axis)
+    for name in [k for k, v in combined.data_vars.items() if axis in v.dims and "time" not in v.dims
+                 and v.dtype.kind == "f" and k not in NOT_RESULTS]:
+        values = combined[name]
+        spread = (values.max(axis) - values.min(axis)).where(ok)
+        combined[name + SPREAD_SUFFIX] = spread
+        long_name = combined[name].attrs.get("long_name", name)
+        combined[name + SPREAD_SUFFIX].attrs.update(
+            long_name=f"spread (max - min) of {long_name} over {axis} = {perturbation['values']}",
+            units=combined[name].attrs.get("units", "1"))
     return combined
 
 
@@ -123,12 +156,13 @@ def label_combined(combined: xr.Dataset, case, physical_time: bool) -> xr.Datase
     return combined
 
 
-def _on_normalised_grid(s, values, grid, n_grid):
+def _on_normalised_grid(s, values, grid, n_grid, snap=1e-6):
     """``values`` at normalised times ``s`` interpolated onto ``grid`` (NaN outside the
-    recorded range); times within 1e-6 of a grid point are snapped to it so that identical
-    output times give the recorded values exactly, not rounding-perturbed interpolants."""
+    recorded range); times within ``snap`` grid intervals of a grid point (at least 1e-6; the
+    combiner passes half the run's step) are snapped to it, so that an output taken at the
+    step nearest its grid time gives its recorded value exactly, not an interpolant."""
     k = np.round(s * n_grid)
-    s = np.where(np.abs(s * n_grid - k) < 1e-6, k / n_grid, s)
+    s = np.where(np.abs(s * n_grid - k) < max(snap, 1e-6), k / n_grid, s)
     return np.interp(grid, s, values, left=np.nan, right=np.nan)
 
 
