@@ -450,7 +450,7 @@ def run_ours(args, t_end, re_, work: Path, index: int, warm=True, log=print) -> 
     cfg = json.loads(ds.attrs["config"])
     rec = dict(label=shlex.join(args), scheme=str(cfg["scheme"]), resolution=int(cfg["resolution"]),
                n_particles=int(ds.attrs["n_particles"]), n_steps=int(ds.attrs["n_steps"]), dt=float(ds.attrs["dt"]),
-               error=float(ds["velocity_error_l1"].values[-1]), solver_s=float(ds.attrs["run_time_s"]),
+               error=float(ds["velocity_error_l1"].values[-1]), solver_s=float(ds.attrs.get("solver_time_s", ds.attrs["run_time_s"])),
                process_s=process_s, load_before=load_before, load_after=load_after,
                command=shlex.join(["sphverify"] + cmd[3:]))
     log(f"  ours {rec['label']}: {rec['n_particles']} particles, {rec['n_steps']} steps, error {rec['error']:.4g}, "
@@ -530,7 +530,7 @@ def build_dataset(peer, ours, rows, opts: Options, version, commands, load_start
         "peer_cache_warm": "1: the measured PySPH run compiled nothing (its log has no 'Compiling code')",
         "peer_error": "relative L1 vector velocity error at t_end, TaylorGreen.velocity_error_l1",
         "ours_error": "the same metric of our run (its velocity_error_l1 at t_end)",
-        "peer_solver_s": "PySPH's 'Run took' (its time loop)", "ours_solver_s": "run_time_s of our dataset",
+        "peer_solver_s": "PySPH's 'Run took' (its time loop)", "ours_solver_s": "solver_time_s of our dataset (the time loop without metrics and reference)",
         "peer_process_s": "whole process, subprocess start to end", "ours_process_s": "whole process, subprocess "
         "start to end", "equal_error_extrapolated": "1: our error is outside the peer's errors (power law extended)",
         "equal_error_ratio_solver": "peer solver time at our error / ours",

@@ -152,12 +152,20 @@ def run_case(case: Case, config: RunConfig, progress=None, checkpoint=None) -> x
         if config.snapshots > 0 else set()
     snapshots = []
     record_index = [0]
+    # the clocks: the case's metrics (and the reference solution they may evaluate, which the
+    # case times itself: ``Case.reference_seconds``) are kept off the solver's time
+    observer_s = [0.0]
+    reference_clock = getattr(case, "reference_seconds", None)
+    reference_s0 = reference_clock() if reference_clock is not None else 0.0
 
     def observer(s):
+        t0 = time.perf_counter()
         try:
             out = case.metrics(s, s.time, config)
         except Exception as e:  # the user's code: keep the series so far, say where it failed
             raise CaseCodeFailed("metrics", e) from e
+        finally:
+            observer_s[0] += time.perf_counter() - t0
         if record_index[0] in snap_at:
             snapshots.append(_snapshot(s))
         record_index[0] += 1
@@ -165,6 +173,7 @@ def run_case(case: Case, config: RunConfig, progress=None, checkpoint=None) -> x
 
     status, failure = "ok", {}
     records, times = [], []
+    loop_start = time.perf_counter()
     try:
         times, records = sim.run(config.t_end, n_outputs=config.n_outputs, observer=observer, progress=progress,
                                  checkpoint=checkpoint)
@@ -174,7 +183,10 @@ def run_case(case: Case, config: RunConfig, progress=None, checkpoint=None) -> x
     except CaseCodeFailed as e:
         status, failure = "error", e.diagnosis(sim.time)
         times, records = sim.partial_times, sim.partial_records
+    loop_s = time.perf_counter() - loop_start
     wall = time.perf_counter() - t_start
+    reference_s = (reference_clock() - reference_s0) if reference_clock is not None else 0.0
+    solver_s = max(0.0, loop_s - observer_s[0])
     ds, summary_failure = _dataset(case, config, sim, np.asarray(times), records)
     if summary_failure and status == "ok":
         status, failure = "error", summary_failure
@@ -189,7 +201,12 @@ def run_case(case: Case, config: RunConfig, progress=None, checkpoint=None) -> x
         status=status,
         failure=json.dumps(failure),
         wall_time_s=float(wall),
-        run_time_s=float(getattr(sim, "wall_time", wall)),
+        # run_time_s = solver_time_s: the time loop without the case's metrics and reference
+        # (what the benchmarks, the peer comparison and the work-precision fronts compare)
+        solver_time_s=float(solver_s),
+        run_time_s=float(solver_s),
+        reference_time_s=float(reference_s),
+        metrics_time_s=float(max(0.0, observer_s[0] - reference_s)),
         n_steps=int(sim.step_count),
         n_rhs=int(sim.n_rhs),
         n_neighbour_rebuilds=int(sim.n_rebuilds),

@@ -18,9 +18,18 @@ def _points(n=2000, seed=1):
     return np.random.default_rng(seed).random((n, 2))
 
 
+@pytest.fixture(autouse=True)
+def _own_cache(tmp_path, monkeypatch):
+    # every test marches into its own cache folder (none reads another test's or the user's)
+    monkeypatch.setenv("SPHVERIFY_CACHE_DIR", str(tmp_path / "cache"))
+    wc.solution.cache_clear()
+    yield
+    wc.solution.cache_clear()
+
+
 def _exact_rates(sol):
     """Spectral velocity and density rates of the initial state, on the collocation grid."""
-    s0 = sol.state(0.0)
+    s0 = sol.initial_state()
     rates = sol._rhs(s0)
     return [sol._backward(f) for f in rates]
 
@@ -94,12 +103,42 @@ def test_model_error_is_order_mach_squared():
 
 def test_requests_in_any_order_give_the_same_state():
     pos = _points(300)
-    sol = wc.Solution(wc.WeaklyCompressibleTaylorGreen(RE, 0.2))
+    sol = wc.Solution(wc.WeaklyCompressibleTaylorGreen(RE, 0.2), cache=False)
     late = sol.velocity(pos, 0.25)
     early = sol.velocity(pos, 0.1)
-    fresh = wc.Solution(wc.WeaklyCompressibleTaylorGreen(RE, 0.2))
+    fresh = wc.Solution(wc.WeaklyCompressibleTaylorGreen(RE, 0.2), cache=False)
     assert np.array_equal(fresh.velocity(pos, 0.1), early)
     assert np.array_equal(fresh.velocity(pos, 0.25), late)
+
+
+def _direct_march(sol, times):
+    """The flow at ``times`` (ascending) by whole base steps and one partial RK4 step: the
+    evaluation without interpolation in time."""
+    s, n, out = sol.initial_state(), 0, []
+    for t in times:
+        while (n + 1) * sol.dt <= t:
+            s, n = sol._rk4(s, sol.dt), n + 1
+        rest = t - n * sol.dt
+        st = sol._rk4(s, rest) if rest > 0 else s
+        out.append(np.stack([st[f][np.ix_(sol._rows, sol._cols)] for f in (1, 2)]))
+    return out
+
+
+def test_interpolation_in_time_is_far_below_the_references_own_error():
+    # The stored nodes (every NODE_EVERY steps) interpolated by a degree-9 Lagrange polynomial
+    # against a direct march to the same (off-node) times, Ma 0.1, Re 100: measured 1.4e-11 of U
+    # at t = 0.0123 (one-sided stencil at the start), 1.1e-11 at 0.31, 2e-13 at 1.9. Bound 1e-10,
+    # 100x below the reference's own time error (about 1e-8 of U, CFL). Too coarse a node spacing
+    # (16 steps) or stencil (4 nodes) fails it (measured 2.5e-8 at 8 steps, 10 nodes).
+    pos = _points(400)
+    sol = wc.Solution(wc.WeaklyCompressibleTaylorGreen(RE, 0.1), cache=False)
+    times = [0.0123, 0.0377, 0.31, 0.4567]
+    for t, coef in zip(times, _direct_march(sol, times)):
+        direct = sol._evaluate(coef, pos).T
+        assert np.abs(sol.velocity(pos, t) - direct).max() < 1e-10
+    # at a node's time the interpolant is the node itself
+    t_node = 7 * sol.node_dt
+    assert np.abs(sol.coefficients(t_node) - sol._node(7)).max() == 0.0
 
 
 def test_unresolved_reference_escalates_its_modes(monkeypatch):
@@ -156,37 +195,129 @@ def test_case_metrics_score_the_reference_flow_as_exact_discretisation():
     assert m["compressibility_error_l1"] == m["velocity_error_l1"] > 1e-4
 
 
-def test_disk_snapshots_resume_bitwise(tmp_path, monkeypatch):
-    # Another process (a fresh Solution) resumes from the snapshots on disk instead of marching
-    # from t = 0, with bitwise the same result; a corrupt file is ignored.
-    monkeypatch.setenv("SPHVERIFY_CACHE_DIR", str(tmp_path))
+def _chunks(tmp_path):
+    return sorted((tmp_path / "cache" / "references").glob("*/chunk_*.npz"))
+
+
+def test_a_second_process_loads_the_march_and_extends_it(tmp_path):
+    # A fresh Solution (another process) loads every chunk the first one marched, marches no
+    # step for those times, gives bitwise the same velocities, and extends the march on disk
+    # for a later time instead of starting again from t = 0.
     flow = wc.WeaklyCompressibleTaylorGreen(RE, 0.2)
     pos = _points(200)
     first = wc.Solution(flow)
-    assert first._latest[0] == 0
-    want_late, want_early = first.velocity(pos, 0.3), first.velocity(pos, 0.05)
-    files = list((tmp_path / "references").glob("*.npz"))
-    assert len(files) == 1
+    want = [first.velocity(pos, t) for t in (0.3, 0.05)]
+    marched = first.steps_marched
+    assert marched > 0 and len(_chunks(tmp_path)) == marched // (wc.NODE_EVERY * wc.CHUNK_NODES)
     again = wc.Solution(flow)
-    assert again._latest[0] >= wc.DISK_EVERY  # resumed, not from t = 0
-    assert np.array_equal(again.velocity(pos, 0.3), want_late)
-    assert np.array_equal(again.velocity(pos, 0.05), want_early)
-    files[0].write_bytes(b"not a numpy file")
-    broken = wc.Solution(flow)
-    assert broken._latest[0] == 0
-    assert np.array_equal(broken.velocity(pos, 0.3), want_late)
+    got = [again.velocity(pos, t) for t in (0.3, 0.05)]
+    assert again.steps_marched == 0 and again.chunks_loaded == len(_chunks(tmp_path))
+    assert all(np.array_equal(g, w) for g, w in zip(got, want))
+    n_before = len(_chunks(tmp_path))
+    later = again.velocity(pos, 0.3 + 2 * wc.CHUNK_NODES * again.node_dt)
+    assert len(_chunks(tmp_path)) > n_before  # extended, the old chunks kept
+    assert again.steps_marched <= (len(_chunks(tmp_path)) - n_before) * wc.NODE_EVERY * wc.CHUNK_NODES
+    cold = wc.Solution(flow, cache=False)
+    assert np.array_equal(cold.velocity(pos, 0.3 + 2 * wc.CHUNK_NODES * cold.node_dt), later)
 
 
-def test_a_reference_too_long_to_compute_is_refused_before_any_work():
-    # Ma 1e-4 to t = 1 is 1.9e6 reference steps (its step is proportional to Ma), past the
-    # documented limit: check_cost refuses it before any work, naming the option, the way out
-    # and the override; --reference none or --allow-large accepts it
-    from sphverify.config import MAX_REFERENCE_STEPS, ConfigError, RunConfig, check_cost
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "tampered", "header"])
+def test_a_bad_cache_file_is_discarded_and_recomputed(tmp_path, capsys, damage):
+    # A chunk that is not a zip, is cut short, carries edited numbers under a valid format, or
+    # belongs to another chunk: removed, reported on stderr, marched again (never fatal, never
+    # used); the result is that of a clean march.
+    flow = wc.WeaklyCompressibleTaylorGreen(RE, 0.2)
+    pos = _points(100)
+    want = wc.Solution(flow).velocity(pos, 0.1)
+    path = _chunks(tmp_path)[0]
+    if damage == "garbage":
+        path.write_bytes(b"not a numpy file")
+    elif damage == "truncated":
+        path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    else:
+        with np.load(path) as z:
+            arrays = {k: z[k] for k in z.files}
+        if damage == "tampered":
+            arrays["nodes"] = arrays["nodes"] * 1.01  # the compressibility error would move 1 %
+        else:
+            arrays["header"] = np.frombuffer(b"another chunk", dtype=np.uint8)
+        np.savez(path, **arrays)
+    wc._warned.clear()
+    again = wc.Solution(flow)
+    got = again.velocity(pos, 0.1)
+    assert again.steps_marched > 0  # recomputed, not used
+    assert np.array_equal(got, want)
+    assert "discarded the reference cache file" in capsys.readouterr().err
+    wc.Solution(flow).velocity(pos, 0.1)  # the rewritten file is sound again
+    assert "discarded" not in capsys.readouterr().err
 
-    config = RunConfig.build(CASE, resolution=12, mach=1e-4, t_end=0.5)
-    with pytest.raises(ConfigError, match=r"--mach: .*reference.*--reference none.*--allow-large"):
+
+def test_two_processes_at_once_march_each_chunk_once(tmp_path):
+    # Two processes asking for the same flow at the same moment: the flow's lock makes the
+    # second wait and load what the first wrote, so the chunks are marched once in all and
+    # both get the same numbers.
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = ("import json, numpy as np, sphverify.references.taylor_green_compressible as wc\n"
+            "s = wc.Solution(wc.WeaklyCompressibleTaylorGreen(100.0, 0.2))\n"
+            "v = s.velocity(np.array([[0.3, 0.7]]), 0.2)\n"
+            "print(json.dumps([s.steps_marched, v.tolist()]))")
+    env = {**os.environ, "SPHVERIFY_CACHE_DIR": str(tmp_path / "cache")}
+    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, env=env, text=True)
+             for _ in range(2)]
+    outs = [json.loads(p.communicate(timeout=300)[0]) for p in procs]
+    assert outs[0][1] == outs[1][1]
+    n_chunks = len(_chunks(tmp_path))
+    assert outs[0][0] + outs[1][0] == n_chunks * wc.NODE_EVERY * wc.CHUNK_NODES
+
+
+def test_stale_cache_folders_are_pruned(tmp_path):
+    folder = wc.references_dir()
+    stale = folder / "taylor_green_wc_0123456789abcdef0123_deadbeef"
+    stale.mkdir()
+    (stale / "chunk_000000.npz").write_bytes(b"old")
+    current = folder / f"taylor_green_wc_0123456789abcdef0123_{wc._source_tag()}"
+    current.mkdir()
+    removed = wc.prune_stale_references(folder)
+    assert removed == [stale] and not stale.exists() and current.is_dir()
+
+
+@pytest.mark.parametrize("options", [dict(mach=1e-4, t_end=0.5), dict(mach=0.001, t_end=1.0),
+                                     dict(re=1e6, t_end=1.0)])
+def test_a_reference_too_long_to_compute_is_refused_before_any_work(options):
+    # Ma 1e-4 or 1e-3 (its step is proportional to Ma: 1.9e5 steps at 1e-3 to t = 1, 199 s
+    # measured by a user), or Re 1e6 (48 modes do not resolve it: the estimate counts every
+    # level of the mode ladder, 48 .. 192 modes, 3.1e5 48-mode-equivalent steps, at least 155 s
+    # at an optimistic 0.5 ms a step; a user waited 400 s): refused before any work, in one
+    # line naming the way out and the override; --reference none or --allow-large accepts it.
+    from sphverify.config import ConfigError, RunConfig, check_cost
+
+    config = RunConfig.build(CASE, resolution=12, **options)
+    with pytest.raises(ConfigError, match=r"reference.*--reference none.*--allow-large") as info:
         check_cost(CASE, config)
+    assert "\n" not in str(info.value)
+    if "re" in options:
+        assert "192 modes" in str(info.value)
     check_cost(CASE, config, allow_large=True)
-    check_cost(CASE, RunConfig.build(CASE, resolution=12, mach=1e-4, t_end=0.5, reference="none"))
-    # the study's Ma 0.05 path to t = 1 is far inside the limit
-    assert 1.0 / wc.base_step(RE, 0.05) < MAX_REFERENCE_STEPS / 10
+    check_cost(CASE, RunConfig.build(CASE, resolution=12, reference="none", **options))
+
+
+def test_the_default_reference_is_accepted_and_a_warm_one_costs_nothing():
+    # the study's Ma 0.05 path to t = 1 (4,480 steps) is well inside the budget cold, and once
+    # on disk its estimate is zero steps (nothing to march)
+    cold = wc.estimate_cost(RE, 0.05, "linear", 1.0, budget_s=CASE.reference_budget_s)
+    assert cold.steps == {48: cold.steps[48]} and 4000 < cold.steps[48] < 5000
+    assert cold.seconds < CASE.reference_budget_s
+    pos = _points(10)
+    wc.reference_velocity(RE, 0.2, "linear", pos, 0.1)
+    assert wc.estimate_cost(RE, 0.2, "linear", 0.1).seconds == 0.0
+
+
+def test_a_tiny_mach_number_is_a_range_error():
+    from sphverify.config import ConfigError, RunConfig
+
+    with pytest.raises(ConfigError, match=r"mach.*1e-06"):
+        RunConfig.build(CASE, resolution=12, mach=1e-300)

@@ -125,7 +125,7 @@ DIAGNOSTIC_VARIABLES = {
     "max_density": ("largest particle density", "density"),
     "energy_residual_max": ("max over time of |energy balance residual|", "energy"),
     "wall_time_s": ("wall-clock time of the whole run (compilation or cache load included)", "s"),
-    "run_time_s": ("wall-clock time of the time loop", "s"),
+    "run_time_s": ("wall-clock time of the time loop without the case's metrics and reference (= solver_time_s)", "s"),
     "n_particles": ("number of fluid particles", "1"),
     "n_steps": ("number of time steps", "1"),
     "t_end": ("end time of the run", "time"),

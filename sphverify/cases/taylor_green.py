@@ -19,7 +19,7 @@ import numpy as np
 from solver import Box, Particles
 from sphverify.cases.base import scales, Case, initial_density, Setup, check_resolution_fits, fit_exponential_rate, lattice, perturb
 from sphverify.config import Option
-from sphverify.references.taylor_green_compressible import base_step as reference_base_step
+from sphverify.references import taylor_green_compressible as wc_reference
 from sphverify.references.taylor_green_compressible import reference_velocity
 from sphverify.verdicts import Expectation
 
@@ -31,10 +31,14 @@ class TaylorGreen(Case):
     default_t_end = 1.0
     parameters = (
         Option("re", 100.0, float, "Reynolds number U L / nu", low=1.0, high=1e6),
-        Option("mach", 0.1, float, "Mach number U / c0", low=0.0, high=0.3, low_open=True),
+        # low 1e-6: c0 = U / Ma and its square stay finite (below it the solver's step alone is
+        # far past every cost limit)
+        Option("mach", 0.1, float, "Mach number U / c0", low=1e-6, high=0.3),
         Option("reference", "weakly-compressible", str, "also measure against the weakly-compressible flow at "
-               "this Mach number (discretisation_error_l1, compressibility_error_l1; computed spectrally, about "
-               "4 s per unit time at Re 100, Ma 0.1, more at high Re or low Ma), or none",
+               "this Mach number (discretisation_error_l1, compressibility_error_l1; computed spectrally once "
+               "per flow and kept in the cache folder: the first run of a flow marches it, about 3 s per unit "
+               "time at Re 100, Ma 0.1 on one quiet core, longer at low Ma or above Re 150; every later run of "
+               "that flow, any t_end or outputs, loads it: 0.1-0.4 s, measured), or none",
                choices=("weakly-compressible", "none")),
     )
     # Quinlan et al. (2006): O(h^2) at fixed large h/dx until the dx/h floor
@@ -91,12 +95,33 @@ class TaylorGreen(Case):
     def validate(self, config):
         check_resolution_fits(config, self.L, "periodic box")
 
+    #: Wall time the weakly-compressible reference may still need (estimated before any work,
+    #: the mode ladder and the measured cost of a step included) before a run is refused without
+    #: --allow-large: 2 minutes, 2.5x the longest first march of a default study (Ma 0.05 to
+    #: t = 1, 4,480 steps, 49 s at 11 ms a step under a load of 8 on 2 cores, measured).
+    reference_budget_s = 120.0
+
     def reference_cost(self, config):
+        """Refuse (one line, before any work) a reference estimated to take longer than
+        ``reference_budget_s``; otherwise ``(steps, what)`` for the shared check (the 48-mode
+        equivalent steps at 2.2 ms, which are then below its limit)."""
         if config.reference != "weakly-compressible":
             return None
-        return (config.t_end / reference_base_step(config.re, config.mach),
-                "the weakly-compressible reference (its step is proportional to --mach; --reference none leaves "
-                "it out)")
+        from sphverify.config import ConfigError
+
+        cost = wc_reference.estimate_cost(config.re, config.mach, config.eos, config.t_end,
+                                          budget_s=self.reference_budget_s)
+        what = f"the weakly-compressible reference ({cost.describe()}; --reference none leaves it out)"
+        if cost.seconds > self.reference_budget_s:
+            raise ConfigError(f"--reference: at --re {config.re:g} --mach {config.mach:g} --t-end {config.t_end:g} "
+                              f"{what}, above the limit of {self.reference_budget_s:g} s; pass --reference none, "
+                              "or --allow-large (or set SPHVERIFY_ALLOW_LARGE=1) to run it anyway")
+        return (cost.seconds / 2.2e-3, what)
+
+    @staticmethod
+    def reference_seconds() -> float:
+        """Wall seconds this process has spent evaluating the reference (the runner's clock)."""
+        return wc_reference.seconds_spent()
 
     def decay_rate(self, re):
         return -8.0 * math.pi**2 / re

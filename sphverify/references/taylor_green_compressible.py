@@ -57,12 +57,19 @@ MAX_MODES = 192
 #: 96-mode, CFL 0.25 solution (the same 2.0e-7 as the dt/2 difference at 48 modes: the modes
 #: are not the limit); 0.25 brings it to about 1e-8 (RK4: 16x per halving).
 CFL = 0.25
-#: Snapshots kept for requests earlier than the latest one (every this many steps).
-SNAPSHOT_EVERY = 32
-#: Snapshots also written to the disk cache (every this many steps: a multiple of the above), so
-#: that other processes (a sweep's workers, the command line, the test suite) resume from them
-#: instead of marching from t = 0 again; results are bitwise the same (tested).
-DISK_EVERY = 128
+#: The march is stored as the velocity coefficients at every ``NODE_EVERY``-th base step (the
+#: "nodes"); the velocity at any time is the degree-``STENCIL - 1`` Lagrange interpolant of the
+#: ``STENCIL`` nearest nodes. Its error is below 2e-11 of U at Ma 0.1, Re 100 (measured against a
+#: direct march to the same times, tests/test_compressible_reference.py; estimate for the
+#: O(Ma^2 U) acoustic mode of frequency c0 4 pi sampled every 8 steps: 875 (w H)^10 / 10! Ma^2 U
+#: ~ 1e-9 U), far below the reference's own time error (about 1e-8 of U, ``CFL``). Because every
+#: request interpolates the same stored nodes, the result at a time does not depend on what was
+#: asked before, in this process or another (a resumed run scores exactly as a straight one).
+NODE_EVERY = 4
+STENCIL = 10
+#: Nodes per cache file: a file is one immutable chunk of the march (written once, atomically,
+#: with a checksum), so later runs extend the march by whole chunks and never rewrite a file.
+CHUNK_NODES = 64
 
 
 @dataclass(frozen=True)
@@ -97,19 +104,103 @@ class Unresolved(ValueError):
     """The reference's outermost retained modes are above ``TAIL_TOLERANCE``."""
 
 
-def _cache_file(flow: WeaklyCompressibleTaylorGreen) -> Path | None:
-    """The disk-cache file of ``flow``'s snapshots, named by a hash of the flow, the marching
-    constants and this module's source (None when no cache folder can be made)."""
+# --------------------------------------------------------------------------------------------
+# The disk cache: one folder per flow, one file per chunk of nodes
+
+#: Format of the chunk files (part of the folder name: a new format never reads an old file).
+CACHE_FORMAT = 2
+_warned: set = set()
+
+
+def _flow_key(flow: WeaklyCompressibleTaylorGreen) -> str:
+    """Hash of everything the stored nodes depend on: the flow, the marching constants and the
+    source of the right-hand side (this module), so an edit of the equations starts afresh."""
+    try:
+        source = Path(__file__).read_bytes()
+    except OSError:
+        source = b""
+    desc = repr((CACHE_FORMAT, flow, CFL, NODE_EVERY, CHUNK_NODES, TAIL_TOLERANCE)).encode()
+    return hashlib.sha256(desc + source).hexdigest()[:20]
+
+
+def references_dir() -> Path | None:
+    """The folder of the reference caches: ``references/`` beside the generated solver code
+    (``solver.specialise.cache_dir``, moved by ``SPHVERIFY_CACHE_DIR``); None when it cannot
+    be made (the reference then marches in memory only)."""
     try:
         from solver.specialise import cache_dir
 
         folder = cache_dir() / "references"
         folder.mkdir(parents=True, exist_ok=True)
-        source = Path(__file__).read_bytes()
+        return folder
     except OSError:
         return None
-    key = hashlib.sha1(repr((flow, CFL, SNAPSHOT_EVERY, DISK_EVERY)).encode() + source).hexdigest()[:16]
-    return folder / f"taylor_green_wc_{key}.npz"
+
+
+def prune_stale_references(folder: Path | None = None, keep: set | None = None) -> list[Path]:
+    """Remove cache folders of this reference made by another source of this module (their key
+    is not one this source would compute for the flows in them); returns what was removed.
+    ``keep``: keys that stay. Called from ``Solution`` for its own folder's siblings once a process."""
+    import shutil
+
+    folder = folder if folder is not None else references_dir()
+    if folder is None:
+        return []
+    tag = _source_tag()
+    removed = []
+    for d in folder.glob("taylor_green_wc_*"):
+        if not d.is_dir() or (keep and d.name in keep):
+            continue
+        if not d.name.endswith(f"_{tag}"):
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+    return removed
+
+
+@lru_cache(maxsize=1)
+def _source_tag() -> str:
+    try:
+        return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:8]
+    except OSError:
+        return "nosource"
+
+
+def _checksum(header: bytes, arrays) -> str:
+    h = hashlib.sha256(header)
+    for a in arrays:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+class _Lock:
+    """An exclusive advisory lock on ``path`` (``fcntl.flock``; released by the kernel if the
+    holder dies). Where there is no ``fcntl`` it does nothing: the chunk files are still
+    written by rename, so two writers can only duplicate work, never corrupt a file."""
+
+    def __init__(self, path: Path | None):
+        self.path, self.fd = path, None
+
+    def __enter__(self):
+        if self.path is None:
+            return self
+        try:
+            import fcntl
+
+            self.fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
+            fcntl.flock(self.fd, fcntl.LOCK_EX)
+        except (ImportError, OSError):
+            if self.fd is not None:
+                os.close(self.fd)
+            self.fd = None
+        return self
+
+    def __exit__(self, *exc):
+        if self.fd is not None:
+            import fcntl
+
+            fcntl.flock(self.fd, fcntl.LOCK_UN)
+            os.close(self.fd)
+            self.fd = None
 
 
 def _sound_speed_squared(rho, c0, eos):
@@ -126,10 +217,14 @@ def _initial_density(p, c0, eos):
 
 class Solution:
     """Time marching of one ``WeaklyCompressibleTaylorGreen`` flow, evaluated on demand:
-    ``velocity(pos, t)`` at any points and time. Deterministic: the state at ``t`` is the one
-    reached by whole base steps from t = 0 and one final partial step, whatever was asked before."""
+    ``velocity(pos, t)`` at any points and time, interpolated in time between stored nodes of
+    the march (module constants ``NODE_EVERY``, ``STENCIL``). The march is extended by whole
+    chunks of ``CHUNK_NODES`` nodes and, with ``cache=True``, each chunk is kept on disk with a
+    checksum (``references_dir``): any later process asking for the same flow loads it. A
+    chunk file that fails its checksum or does not parse is removed, reported once on stderr
+    and recomputed. Deterministic: the nodes are those of whole base steps from t = 0."""
 
-    def __init__(self, flow: WeaklyCompressibleTaylorGreen):
+    def __init__(self, flow: WeaklyCompressibleTaylorGreen, cache: bool = True):
         self.flow = flow
         n = flow.modes
         self.n = n
@@ -145,52 +240,120 @@ class Solution:
         self.keep = (np.abs(self.KX) < kcut) & (np.abs(self.KY) < kcut)
         shell = np.maximum(np.abs(np.fft.fftfreq(n, 1.0 / n))[:, None], np.arange(n // 2 + 1)[None, :])
         self.outer = self.keep & (shell == shell[self.keep].max())
+        self._rows = np.flatnonzero(self.keep[:, 0])
+        self._cols = np.flatnonzero(self.keep[0, :])
+        row_m = np.rint(np.fft.fftfreq(n, 1.0 / n)[self._rows]).astype(int)
+        self._top = int(self._cols.max())
+        # kept rows of wavenumber 0 .. top and -1 .. -top (in that order), for ``_evaluate``
+        self._pos_rows = np.array([int(np.flatnonzero(row_m == m)[0]) for m in range(self._top + 1)])
+        self._neg_rows = np.array([int(np.flatnonzero(row_m == -m)[0]) for m in range(1, self._top + 1)])
         k = 2.0 * np.pi
         u = -np.cos(k * X) * np.sin(k * Y)
         v = np.sin(k * X) * np.cos(k * Y)
         p = -0.25 * (np.cos(2 * k * X) + np.cos(2 * k * Y))
         rho = _initial_density(p, self.c0, flow.eos)
-        state = np.array([self._forward(f) for f in (rho, u, v)])
+        self._initial = np.array([self._forward(f) for f in (rho, u, v)])
         self.dt = base_step(flow.re, flow.mach, n)
-        self._snapshots = {0: state}
-        self._latest = (0, state)
+        self.node_dt = NODE_EVERY * self.dt
         self.tail = 0.0
-        self._disk = _cache_file(flow)
-        self._disk_latest = 0
-        self._load_disk()
+        self._chunks: list[np.ndarray] = []  # (CHUNK_NODES, 2, rows, cols) kept u, v coefficients
+        self._next_state = self._initial  # full state at node len(_chunks) * CHUNK_NODES
+        self._unresolved_at: int | None = None  # first node known to fail the tail check
+        self.steps_marched = 0  # RK4 steps this object computed (not loaded)
+        self.chunks_loaded = 0
+        self._key = _flow_key(flow)
+        folder = references_dir() if cache else None
+        self._dir = folder / f"taylor_green_wc_{self._key}_{_source_tag()}" if folder is not None else None
+        if self._dir is not None:
+            try:
+                self._dir.mkdir(exist_ok=True)
+            except OSError:
+                self._dir = None
+        if self._dir is not None and "pruned" not in _warned:
+            _warned.add("pruned")
+            prune_stale_references(self._dir.parent)
+        self._read_unresolved_marker()
 
-    def _load_disk(self):
-        """Snapshots of an earlier process (a missing, partial or corrupt file is ignored)."""
-        if self._disk is None or not self._disk.is_file():
-            return
-        try:
-            with np.load(self._disk) as z:
-                steps, states = z["steps"], z["states"]
-            if states.shape[1:] != self._snapshots[0].shape or len(steps) != len(states):
-                return
-        except (OSError, ValueError, KeyError):
-            return
-        for k, st in zip(steps.tolist(), states):
-            self._snapshots[int(k)] = st
-        k = int(steps.max()) if len(steps) else 0
-        if k > self._latest[0]:
-            self._latest = (k, self._snapshots[k])
-            self._disk_latest = k
+    # ---------------------------------------------------------------- the disk cache
+    def _chunk_path(self, k: int) -> Path:
+        return self._dir / f"chunk_{k:06d}.npz"
 
-    def _save_disk(self):
-        """Write the snapshots at multiples of ``DISK_EVERY`` (atomically; a failure to write,
-        e.g. a full disk, only costs the next process the march)."""
-        keep = sorted(k for k in self._snapshots if k % DISK_EVERY == 0 and k > 0)
-        if self._disk is None or not keep or keep[-1] <= self._disk_latest:
-            return
-        tmp = self._disk.with_name(f"{self._disk.stem}.{os.getpid()}.tmp.npz")
+    def _header(self, k: int) -> bytes:
+        return repr((self._key, k, self.n, CHUNK_NODES, NODE_EVERY)).encode()
+
+    def _discard(self, path: Path, why: str):
         try:
-            np.savez(tmp, steps=np.array(keep), states=np.array([self._snapshots[k] for k in keep]))
-            os.replace(tmp, self._disk)
-            self._disk_latest = keep[-1]
+            path.unlink()
+        except OSError:
+            pass
+        if str(path) not in _warned:
+            _warned.add(str(path))
+            import sys
+
+            print(f"sphverify: discarded the reference cache file {path} ({why}); recomputing it", file=sys.stderr)
+
+    def _load_chunk(self, k: int):
+        """(nodes, next state) of chunk ``k`` from disk, or None (missing, corrupt: removed)."""
+        if self._dir is None:
+            return None
+        path = self._chunk_path(k)
+        if not path.is_file():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                nodes, nxt, tail = z["nodes"], z["next_state"], z["tail"]
+                header, checksum = bytes(z["header"]), str(z["checksum"])
+        except Exception as e:  # noqa: BLE001 - a file that does not load is a miss, never fatal
+            self._discard(path, f"unreadable: {type(e).__name__}")
+            return None
+        shape = (CHUNK_NODES, 2, len(self._rows), len(self._cols))
+        if header != self._header(k) or nodes.shape != shape or nxt.shape != self._initial.shape:
+            self._discard(path, "made for another flow or format")
+            return None
+        if checksum != _checksum(header, (nodes, nxt, tail)):
+            self._discard(path, "checksum mismatch: corrupt or edited")
+            return None
+        return nodes, nxt, float(tail)
+
+    def _save_chunk(self, k: int, nodes, nxt, tail):
+        """Write chunk ``k`` atomically (temporary file + rename); a failure to write (a full or
+        read-only disk) only costs a later process the march."""
+        if self._dir is None:
+            return
+        path = self._chunk_path(k)
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+        header = self._header(k)
+        try:
+            tail = np.array(tail)
+            np.savez(tmp, nodes=nodes, next_state=nxt, tail=tail, header=np.frombuffer(header, dtype=np.uint8),
+                     checksum=np.array(_checksum(header, (nodes, nxt, tail))))
+            os.replace(tmp, path)
         except OSError:
             tmp.unlink(missing_ok=True)
 
+    def _marker_path(self) -> Path | None:
+        return self._dir / "unresolved.txt" if self._dir is not None else None
+
+    def _read_unresolved_marker(self):
+        path = self._marker_path()
+        if path is not None and path.is_file():
+            try:
+                self._unresolved_at = int(path.read_text().split()[0])
+            except (OSError, ValueError, IndexError):
+                self._unresolved_at = None
+
+    def _write_unresolved_marker(self, node: int):
+        path = self._marker_path()
+        if path is None:
+            return
+        tmp = path.with_name(f".unresolved.{os.getpid()}.tmp")
+        try:
+            tmp.write_text(f"{node}\n")
+            os.replace(tmp, path)
+        except OSError:
+            tmp.unlink(missing_ok=True)
+
+    # ---------------------------------------------------------------- marching
     def _forward(self, f):
         return np.fft.rfft2(f) * self.keep
 
@@ -220,60 +383,120 @@ class Solution:
         k4 = self._rhs(s + h * k3)
         return s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
-    def state(self, t: float):
-        """Spectral state (rho, u, v) at time ``t`` >= 0."""
+    def initial_state(self):
+        """Spectral state (rho, u, v) at t = 0."""
+        return self._initial.copy()
+
+    def _march_chunk(self, k: int):
+        """Nodes of chunk ``k`` from the state at its first node (``_next_state``)."""
+        nodes = np.empty((CHUNK_NODES, 2, len(self._rows), len(self._cols)), dtype=complex)
+        s = self._next_state
+        tail = 0.0
+        for j in range(CHUNK_NODES):
+            node = k * CHUNK_NODES + j
+            if not np.all(np.isfinite(s)):
+                raise FloatingPointError(f"weakly-compressible Taylor-Green reference (Re {self.flow.re:g}, "
+                                         f"Ma {self.flow.mach:g}) went unstable before t = {node * self.node_dt:g}")
+            try:
+                tail = max(tail, self._check_resolved(s, node * self.node_dt))
+            except Unresolved:
+                self._unresolved_at = node
+                self._write_unresolved_marker(node)
+                raise
+            nodes[j] = s[1:, self._rows][:, :, self._cols]
+            for _ in range(NODE_EVERY):
+                s = self._rk4(s, self.dt)
+            self.steps_marched += NODE_EVERY
+        return nodes, s, tail
+
+    def _ensure_nodes(self, count: int):
+        """Make nodes ``0 .. count - 1`` available: load chunks from disk or march them (under
+        the flow's lock, so two processes never march the same chunk)."""
+        if self._unresolved_at is not None and count > self._unresolved_at:
+            raise self._unresolved_error(self._unresolved_at * self.node_dt)
+        while len(self._chunks) * CHUNK_NODES < count:
+            k = len(self._chunks)
+            got = self._load_chunk(k)
+            if got is None:
+                with _Lock(self._dir / "lock" if self._dir is not None else None):
+                    got = self._load_chunk(k)  # another process may have marched it meanwhile
+                    self._read_unresolved_marker()
+                    if got is None:
+                        if self._unresolved_at is not None and count > self._unresolved_at:
+                            raise self._unresolved_error(self._unresolved_at * self.node_dt)
+                        got = self._march_chunk(k)
+                        self._save_chunk(k, *got)
+            else:
+                self.chunks_loaded += 1
+            self.tail = max(self.tail, got[2])
+            self._chunks.append(got[0])
+            self._next_state = got[1]
+
+    def _node(self, i: int) -> np.ndarray:
+        return self._chunks[i // CHUNK_NODES][i % CHUNK_NODES]
+
+    def coefficients(self, t: float) -> np.ndarray:
+        """Kept spectral coefficients (u, v) at time ``t`` >= 0: the Lagrange interpolant of
+        the ``STENCIL`` nodes around ``t`` (the node itself at a node's time)."""
         if not (math.isfinite(t) and t >= 0):
             raise ValueError(f"t: must be >= 0 and finite, got {t!r}")
-        steps = int(math.floor(t / self.dt * (1.0 + 1e-12)))
-        if steps < self._latest[0]:
-            start = max(k for k in self._snapshots if k <= steps)
-            n0, s = start, self._snapshots[start]
-        else:
-            n0, s = self._latest
-        for i in range(n0, steps):
-            s = self._rk4(s, self.dt)
-            if (i + 1) % SNAPSHOT_EVERY == 0:
-                self._check_resolved(s, (i + 1) * self.dt)  # fail early, not after the whole march
-                self._snapshots[i + 1] = s
-        if steps >= self._latest[0]:
-            self._latest = (steps, s)
-            self._save_disk()
-        rest = t - steps * self.dt
-        if rest > 1e-14 * self.dt:
-            s = self._rk4(s, rest)
-        if not np.all(np.isfinite(s)):
-            raise FloatingPointError(f"weakly-compressible Taylor-Green reference (Re {self.flow.re:g}, "
-                                     f"Ma {self.flow.mach:g}) went unstable before t = {t:g}")
-        self._check_resolved(s, t)
-        return s
+        x = t / self.node_dt
+        i0 = max(0, int(math.floor(x)) - STENCIL // 2 + 1)
+        self._ensure_nodes(i0 + STENCIL)
+        out = np.zeros_like(self._node(0))
+        for j in range(STENCIL):
+            w = 1.0
+            for m in range(STENCIL):
+                if m != j:
+                    w *= (x - (i0 + m)) / (j - m)
+            if w != 0.0:
+                out += w * self._node(i0 + j)
+        return out
 
-    def _check_resolved(self, s, t):
-        uh = np.abs(s[1:]).max(axis=0)
-        tail = float(uh[self.outer].max() / uh.max())
+    def _check_resolved(self, s, t) -> float:
+        """The largest outer-shell |coefficient| of u, v relative to the largest (returned);
+        ``Unresolved`` above ``TAIL_TOLERANCE``."""
+        mag = np.abs(s[1:]).max(axis=0)
+        tail = float(mag[self.outer].max() / mag.max())
         self.tail = max(self.tail, tail)
         if tail > TAIL_TOLERANCE:
             raise Unresolved(f"weakly-compressible Taylor-Green reference not resolved at t = {t:g} with "
                              f"{self.n} modes (outer-band coefficient {tail:.1e} of the largest, tolerance "
                              f"{TAIL_TOLERANCE:g}): use more modes, or run the case with --reference none")
+        return tail
 
-    def _evaluate(self, fh, pos):
-        """Trigonometric interpolant of the truncated coefficients ``fh`` at points ``pos``."""
-        rows = np.flatnonzero(self.keep[:, 0])
-        cols = np.flatnonzero(self.keep[0, :])
-        c = fh[np.ix_(rows, cols)] * np.where(cols == 0, 1.0, 2.0)[None, :]
-        ex = np.exp(1j * np.outer(pos[:, 0], self.KX[rows, 0]))
-        ey = np.exp(1j * np.outer(pos[:, 1], self.KY[0, cols]))
-        return np.real(np.einsum("pa,pa->p", ex @ c, ey)) / (self.n * self.n)
+    def _unresolved_error(self, t):
+        return Unresolved(f"weakly-compressible Taylor-Green reference not resolved from t = {t:g} with "
+                          f"{self.n} modes (recorded by an earlier march; tolerance {TAIL_TOLERANCE:g}): use "
+                          "more modes, or run the case with --reference none")
+
+    def _evaluate(self, c, pos):
+        """Trigonometric interpolant of kept coefficients ``c`` (fields x rows x cols) at ``pos``
+        (N x 2): ``sum_jk c_jk e^{2 pi i (m_j x + m_k y)}`` with the rfft's conjugate half
+        (columns k > 0 twice, real part). The exponentials are integer powers of
+        ``e^{2 pi i x}`` (one complex exponential per point and direction); the rows of
+        negative wavenumber use the conjugate powers."""
+        px, py = self._powers(pos[:, 0]), self._powers(pos[:, 1])
+        weight = np.where(self._cols == 0, 1.0, 2.0)[None, :]
+        out = []
+        for f in c:
+            fw = f * weight
+            a = px @ fw[self._pos_rows] + np.conj(px[:, 1:] @ np.conj(fw[self._neg_rows]))
+            out.append(np.real(np.einsum("pa,pa->p", a, py)))
+        return np.array(out) / (self.n * self.n)
+
+    def _powers(self, x):
+        """``e^{2 pi i m x}`` (points x (top + 1)) for m = 0 .. top, the largest kept wavenumber."""
+        p = np.empty((len(x), self._top + 1), dtype=complex)
+        p[:, 0] = 1.0
+        p[:, 1:] = np.exp(2j * np.pi * x)[:, None]
+        np.cumprod(p[:, 1:], axis=1, out=p[:, 1:])
+        return p
 
     def velocity(self, pos, t: float) -> np.ndarray:
         """Velocity (N x 2) of the weakly-compressible flow at points ``pos`` (N x 2) and ``t``."""
-        s = self.state(t)
-        pos = np.asarray(pos, dtype=float)
-        return np.column_stack([self._evaluate(s[1], pos), self._evaluate(s[2], pos)])
-
-    def density(self, pos, t: float) -> np.ndarray:
-        s = self.state(t)
-        return self._evaluate(s[0], np.asarray(pos, dtype=float))
+        c = self.coefficients(t)
+        return self._evaluate(c, np.asarray(pos, dtype=float)).T
 
 
 @lru_cache(maxsize=8)
@@ -282,15 +505,136 @@ def solution(re: float, mach: float, eos: str = "linear", modes: int = MODES) ->
     return Solution(WeaklyCompressibleTaylorGreen(float(re), float(mach), eos, int(modes)))
 
 
+def mode_ladder():
+    """The numbers of modes ``reference_velocity`` tries, in order: ``MODES`` up by 1.5x to
+    ``MAX_MODES``."""
+    modes, out = MODES, [MODES]
+    while modes < MAX_MODES:
+        modes = min(MAX_MODES, 2 * int(round(0.75 * modes)))
+        out.append(modes)
+    return out
+
+
+_SECONDS = [0.0]
+
+
+def seconds_spent() -> float:
+    """Wall seconds this process has spent in ``reference_velocity`` (the run's
+    ``reference_time_s`` is the difference over the run)."""
+    return _SECONDS[0]
+
+
 def reference_velocity(re: float, mach: float, eos: str, pos, t: float) -> np.ndarray:
     """Velocity of the weakly-compressible flow at ``pos`` and ``t``, with as many modes as it
     needs: from ``MODES`` up by 1.5x while the outermost shell is above ``TAIL_TOLERANCE``
     (``Unresolved`` beyond ``MAX_MODES``)."""
-    modes = MODES
-    while True:
-        try:
-            return solution(re, mach, eos, modes).velocity(pos, t)
-        except Unresolved:
-            if modes >= MAX_MODES:
-                raise
-            modes = min(MAX_MODES, 2 * int(round(0.75 * modes)))
+    import time
+
+    t0 = time.perf_counter()
+    try:
+        for modes in mode_ladder():
+            try:
+                return solution(re, mach, eos, modes).velocity(pos, t)
+            except Unresolved:
+                if modes >= MAX_MODES:
+                    raise
+    finally:
+        _SECONDS[0] += time.perf_counter() - t0
+
+
+# --------------------------------------------------------------------------------------------
+# Cost, before any work
+
+#: Largest Re at which ``MODES`` resolve the flow at Ma <= 0.1 (measured with 48 modes to t = 2:
+#: largest outer-shell coefficient 2.5e-10 at Re 100, 2.9e-8 at Re 200, 4.1e-7 at Re 400, all
+#: relative to the largest, against ``TAIL_TOLERANCE`` 1e-8). Above it (or above Ma 0.1) the
+#: cost estimate counts every step of the whole mode ladder.
+RE_RESOLVED_AT_MODES = 150.0
+MACH_RESOLVED_AT_MODES = 0.1
+_STEP_SECONDS: dict = {}
+
+
+def measured_step_seconds(modes: int, mach: float = 0.1, eos: str = "linear") -> float:
+    """Wall seconds of one RK4 step at ``modes`` in this process now (the best of 3 after one
+    warm-up, about 10 ms at 48 modes and 0.2 s at 192; remembered per ``modes``)."""
+    import time
+
+    if modes not in _STEP_SECONDS:
+        sol = Solution(WeaklyCompressibleTaylorGreen(100.0, mach, eos, modes), cache=False)
+        s = sol._rk4(sol._initial, sol.dt)
+        best = math.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            s = sol._rk4(s, sol.dt)
+            best = min(best, time.perf_counter() - t0)
+        _STEP_SECONDS[modes] = best
+    return _STEP_SECONDS[modes]
+
+
+@dataclass(frozen=True)
+class ReferenceCost:
+    """What the reference of one run still has to march: ``steps[modes]`` RK4 steps per level
+    of the mode ladder it is expected to use, and their estimated wall time."""
+
+    steps: dict
+    seconds: float
+    step_seconds: float  # one 48-mode step, measured (or bounded, see ``estimate_cost``)
+    escalates: bool
+    step_source: str = "measured here"
+
+    def describe(self) -> str:
+        levels = " + ".join(f"{s:,} at {m} modes" for m, s in self.steps.items() if s)
+        size = {"measured here": "about", "an optimistic bound": "at least", "a pessimistic bound": "at most"}
+        ladder = (f", every level of the mode ladder counted (48 modes resolve Re <= {RE_RESOLVED_AT_MODES:g}, "
+                  f"Ma <= {MACH_RESOLVED_AT_MODES:g})" if self.escalates else "")
+        return (f"{size.get(self.step_source, 'about')} {self.seconds:.3g} s: RK4 steps {levels or 'none'}{ladder}, "
+                f"{self.step_seconds * 1e3:.2g} ms a {MODES}-mode step ({self.step_source})")
+
+
+def _cached_nodes(flow: WeaklyCompressibleTaylorGreen) -> tuple[int, int | None]:
+    """(nodes on disk from t = 0 without a gap, first node known unresolved or None)."""
+    folder = references_dir()
+    if folder is None:
+        return 0, None
+    d = folder / f"taylor_green_wc_{_flow_key(flow)}_{_source_tag()}"
+    k = 0
+    while (d / f"chunk_{k:06d}.npz").is_file():
+        k += 1
+    bad = None
+    try:
+        bad = int((d / "unresolved.txt").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        pass
+    return k * CHUNK_NODES, bad
+
+
+def estimate_cost(re: float, mach: float, eos: str, t_end: float, budget_s: float | None = None) -> ReferenceCost:
+    """Steps and wall time the reference still needs to reach ``t_end`` (what the disk cache
+    already holds is free). Each ladder level the flow is expected to need is counted in full
+    (an upper bound: a level that fails stops early); the cost of a step is measured here,
+    scaled from ``MODES`` by ``(modes / MODES)^2 log(modes) / log(MODES)`` (FFT work). With a
+    ``budget_s`` the measurement is skipped when an optimistic (0.5 ms a step) or pessimistic
+    (50 ms) bound already decides."""
+    ladder = mode_ladder()
+    escalates = re > RE_RESOLVED_AT_MODES or mach > MACH_RESOLVED_AT_MODES
+    steps = {}
+    for modes in ladder:
+        flow = WeaklyCompressibleTaylorGreen(float(re), float(mach), eos, modes)
+        have, bad = _cached_nodes(flow)
+        need = int(math.ceil(t_end / (NODE_EVERY * base_step(re, mach, modes)))) + STENCIL
+        if bad is not None and bad < need:
+            steps[modes] = 0  # known to fail before t_end: skipped at once
+            continue
+        steps[modes] = max(0, need - have) * NODE_EVERY
+        if (bad is None and have >= need) or not escalates:
+            break  # on disk already, or expected to resolve the flow
+    scale = {m: (m / MODES) ** 2 * math.log(m) / math.log(MODES) for m in ladder}
+    work = sum(scale[m] * s for m, s in steps.items())
+    if work == 0:
+        return ReferenceCost(steps, 0.0, 0.0, escalates)
+    if budget_s is not None and work * 0.5e-3 > budget_s:
+        return ReferenceCost(steps, work * 0.5e-3, 0.5e-3, escalates, "an optimistic bound")
+    if budget_s is not None and work * 50e-3 < budget_s:
+        return ReferenceCost(steps, work * 50e-3, 50e-3, escalates, "a pessimistic bound")
+    step = measured_step_seconds(MODES, mach, eos)
+    return ReferenceCost(steps, work * step, step, escalates)
