@@ -5,9 +5,13 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 SPHV   := $(PY) -m sphverify.cli
 STAMP  := $(VENV)/.installed-stamp
-# generated right-hand sides and Numba's cache of them: in the checkout (git-ignored), so that a
-# fresh clone starts cold as CI does; an installed sphverify uses ~/.cache/sphverify instead
-export SPHVERIFY_CACHE_DIR ?= $(CURDIR)/.cache/generated
+# the toolkit's one cache (generated right-hand sides, Numba's compiled code, reference
+# solutions) is the same for `make` and for the command typed by hand: $SPHVERIFY_CACHE_DIR when
+# set (e.g. `make study SPHVERIFY_CACHE_DIR=$PWD/.cache` for a checkout-local, cold one), else
+# ~/.cache/sphverify (docs/performance.md, "Caches")
+ifdef SPHVERIFY_CACHE_DIR
+export SPHVERIFY_CACHE_DIR
+endif
 
 # default studies (studies/NAME.toml -> reports/studies/NAME/combined.nc)
 STUDIES     := taylor_green_quick taylor_green taylor_green_path_quick oscillating_drop oscillating_drop_viscous \

@@ -1,4 +1,11 @@
-"""A corrupt Numba cache file is a cache miss, not an error.
+"""One cache folder, and a corrupt Numba cache file is a cache miss, not an error.
+
+``cache_root()`` is the one folder of everything the toolkit caches: the generated solver
+modules (``generated/``), Numba's compiled code of every solver function (``numba/``, by
+pointing Numba's ``CACHE_DIR`` there unless ``NUMBA_CACHE_DIR`` is set) and the reference
+solutions (``references/``). It is ``$SPHVERIFY_CACHE_DIR`` when set, else the per-user
+``$XDG_CACHE_HOME/sphverify`` (``~/.cache/sphverify``), the same for ``make`` and for the
+command typed by hand.
 
 Numba unpickles its on-disk cache (``*.nbi`` index, ``*.nbc`` data) without a guard: a file
 truncated by a kill or a full disk raises at every later load of that function, in every
@@ -11,8 +18,33 @@ from __future__ import annotations
 import glob
 import os
 import sys
+from pathlib import Path
 
 _INSTALLED = False
+
+
+def cache_root() -> Path:
+    """The toolkit's cache folder (see the module docstring); not created here."""
+    env = os.environ.get("SPHVERIFY_CACHE_DIR")
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "sphverify"
+
+
+def numba_cache_dir() -> Path:
+    """Where Numba keeps the compiled solver code: ``$NUMBA_CACHE_DIR`` when the user set it,
+    else ``cache_root() / "numba"``."""
+    return Path(os.environ["NUMBA_CACHE_DIR"]) if os.environ.get("NUMBA_CACHE_DIR") else cache_root() / "numba"
+
+
+def numba_cache_subdir(source_dir) -> Path:
+    """Numba's cache folder for the functions of the source files in ``source_dir`` (its
+    ``UserProvidedCacheLocator`` naming: the folder's name and a SHA-1 of its absolute path)."""
+    import hashlib
+
+    path = os.path.abspath(source_dir)
+    return numba_cache_dir() / f"{os.path.basename(path)}_{hashlib.sha1(path.encode()).hexdigest()}"
 
 
 def _remove_entry(cache) -> list[str]:
@@ -35,8 +67,12 @@ def install():
     global _INSTALLED
     if _INSTALLED:
         return
-    from numba.core import caching
+    from numba.core import caching, config
 
+    if not os.environ.get("NUMBA_CACHE_DIR"):
+        # read by Numba's cache locator at each function's first compilation, so setting it
+        # here (before any solver function is defined) moves every solver cache entry
+        config.CACHE_DIR = str(numba_cache_dir())
     original = caching.Cache.load_overload
 
     def load_overload(self, sig, target_context):

@@ -23,15 +23,13 @@ _pruned = False
 
 
 def cache_dir() -> Path:
-    """Where generated modules (and Numba's cache of them) live: ``$SPHVERIFY_CACHE_DIR``, else
-    the per-user cache ``$XDG_CACHE_HOME/sphverify/generated`` (``~/.cache/...``). Never inside
-    the installed package: a wheel must not ship them and site-packages need not be writable."""
-    env = os.environ.get("SPHVERIFY_CACHE_DIR")
-    if env:
-        d = Path(env)
-    else:
-        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-        d = Path(base) / "sphverify" / "generated"
+    """Where generated modules live: ``generated/`` of the toolkit's one cache folder
+    (``solver.cache_guard.cache_root``: ``$SPHVERIFY_CACHE_DIR``, else ``~/.cache/sphverify``;
+    Numba's cache of them is under its ``numba/``). Never inside the installed package: a wheel
+    must not ship them and site-packages need not be writable."""
+    from solver.cache_guard import cache_root
+
+    d = cache_root() / "generated"
     d.mkdir(parents=True, exist_ok=True)
     return d
 
@@ -39,11 +37,14 @@ def cache_dir() -> Path:
 def prune_stale(directory: Path, source_tag: str) -> list[Path]:
     """Remove generated modules of other solver sources (``_sphv_*`` files whose source tag is
     not ``source_tag``) and their Numba cache files; returns what was removed."""
+    from solver.cache_guard import numba_cache_subdir
+
     removed = []
+    numba_dirs = [directory / "__pycache__", numba_cache_subdir(directory)]
     for f in directory.glob("_sphv_*.py"):
         parts = f.stem.split("_")
         if len(parts) >= 5 and parts[-2] != source_tag:
-            for g in [f, *(directory / "__pycache__").glob(f"{f.stem}.*")]:
+            for g in [f, *(g for d in numba_dirs for g in d.glob(f"{f.stem}.*"))]:
                 try:
                     g.unlink()
                     removed.append(g)

@@ -310,7 +310,7 @@ def test_the_default_reference_is_accepted_and_a_warm_one_costs_nothing():
     # on disk its estimate is zero steps (nothing to march)
     cold = wc.estimate_cost(RE, 0.05, "linear", 1.0, budget_s=CASE.reference_budget_s)
     assert cold.steps == {48: cold.steps[48]} and 4000 < cold.steps[48] < 5000
-    assert cold.seconds < CASE.reference_budget_s
+    assert cold.steps[48] * 2.2e-3 < CASE.reference_budget_s / 10  # work, not seconds: the documented step
     pos = _points(10)
     wc.reference_velocity(RE, 0.2, "linear", pos, 0.1)
     assert wc.estimate_cost(RE, 0.2, "linear", 0.1).seconds == 0.0

@@ -353,10 +353,14 @@ def test_dataset_layout_and_netcdf_roundtrip(quick, tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["c.nc"]  # no temporary left behind
 
 
-def test_quick_study_runtime(quick):
-    # The quick study is part of the fast suite: measured 8.5-9 s warm on 2 busy cores (about 14 s
-    # from a cold Numba cache). A loose bound, since the machine is shared.
-    assert quick.attrs["wall_time_s"] < 60.0
+def test_quick_study_work_is_bounded(quick):
+    # The quick study is part of the fast suite, so its work is bounded, not its wall time (a
+    # 60 s bound failed at 61.5 s under load; 8.5-9 s warm on 2 busy cores was measured): the
+    # configurations it evaluates and the largest particle set it builds, both fixed by
+    # QUICK_PLAN (measured: 82 configurations, largest set 80,452 particles; 88 s wall at a
+    # load of 13 on 2 cores). A heavier quick plan fails here, whatever the machine.
+    assert quick.attrs["n_configurations"] <= 82
+    assert np.nanmax(quick["n_particles"].values) <= 80_452
 
 
 def test_claims_table(quick):

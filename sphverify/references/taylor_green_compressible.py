@@ -124,13 +124,13 @@ def _flow_key(flow: WeaklyCompressibleTaylorGreen) -> str:
 
 
 def references_dir() -> Path | None:
-    """The folder of the reference caches: ``references/`` beside the generated solver code
-    (``solver.specialise.cache_dir``, moved by ``SPHVERIFY_CACHE_DIR``); None when it cannot
+    """The folder of the reference caches: ``references/`` of the toolkit's one cache folder
+    (``solver.cache_guard.cache_root``, moved by ``SPHVERIFY_CACHE_DIR``); None when it cannot
     be made (the reference then marches in memory only)."""
     try:
-        from solver.specialise import cache_dir
+        from solver.cache_guard import cache_root
 
-        folder = cache_dir() / "references"
+        folder = cache_root() / "references"
         folder.mkdir(parents=True, exist_ok=True)
         return folder
     except OSError:
@@ -166,7 +166,8 @@ def _source_tag() -> str:
 
 
 def _checksum(header: bytes, arrays) -> str:
-    h = hashlib.sha256(header)
+    """BLAKE2b of the header and the arrays' bytes (about 1 GB/s: a few ms per chunk)."""
+    h = hashlib.blake2b(header, digest_size=32)
     for a in arrays:
         h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()
