@@ -39,6 +39,13 @@ import math
 import os
 import time
 
+# Idle OpenMP workers sleep instead of spinning (GNU libgomp spins up to 300,000 iterations
+# after each parallel region by default; Intel's runtime 200 ms): a run that took one thread,
+# or waits between steps, must not burn a core another process is using. Set before Numba
+# loads its OpenMP threading layer (at the first parallel call); the user's own setting wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+os.environ.setdefault("KMP_BLOCKTIME", "0")
+
 # below this many particles a run takes one thread (measured crossover: see the module docstring)
 SERIAL_BELOW_PARTICLES = 1000
 # a core counts as free when other processes use at most this fraction of it

@@ -21,3 +21,59 @@ print("ok")
 def test_a_run_process_writes_and_reads_datasets_without_importing_dask(tmp_path):
     out = subprocess.run([sys.executable, "-c", CODE, str(tmp_path / "d.nc")], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+
+
+# --------------------------------------------------------------------------------------------
+# one cache folder
+
+
+def test_one_cache_folder_moved_by_the_environment(tmp_path, monkeypatch):
+    from solver.cache_guard import cache_root, numba_cache_dir
+
+    monkeypatch.setenv("SPHVERIFY_CACHE_DIR", str(tmp_path / "c"))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    assert cache_root() == tmp_path / "c" and numba_cache_dir() == tmp_path / "c" / "numba"
+    from solver.specialise import cache_dir
+    from sphverify.references.taylor_green_compressible import references_dir
+
+    assert cache_dir() == tmp_path / "c" / "generated" and references_dir() == tmp_path / "c" / "references"
+    monkeypatch.delenv("SPHVERIFY_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_root() == tmp_path / "xdg" / "sphverify"  # the default of make and of the command
+
+
+def test_numba_compiles_into_the_cache_folder(tmp_path):
+    # a fresh process: importing the solver points Numba's cache at the toolkit's folder
+    # (unless NUMBA_CACHE_DIR says otherwise), so make and the command by hand share it
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["SPHVERIFY_CACHE_DIR"] = str(tmp_path)
+    code = "import solver, numba.core.config as c; print(c.CACHE_DIR)"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == str(tmp_path / "numba")
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "mine")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == str(tmp_path / "mine")
+
+
+def test_stale_generated_modules_and_their_numba_entries_are_pruned(tmp_path, monkeypatch):
+    from solver.cache_guard import numba_cache_subdir
+    from solver.specialise import prune_stale
+
+    monkeypatch.setenv("SPHVERIFY_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    gen = tmp_path / "generated"
+    gen.mkdir()
+    nb = numba_cache_subdir(gen)
+    nb.mkdir(parents=True)
+    stale, current = "_sphv_rhstemplate_aaaaaaaa_0123456789abcdef", "_sphv_rhstemplate_bbbbbbbb_0123456789abcdef"
+    for stem in (stale, current):
+        (gen / f"{stem}.py").write_text("# generated\n")
+        (nb / f"{stem}.rhs-10.py311.nbi").write_bytes(b"index")
+        (nb / f"{stem}.rhs-10.py311.1.nbc").write_bytes(b"code")
+    removed = prune_stale(gen, "bbbbbbbb")
+    assert len(removed) == 3 and all(stale in p.name for p in removed)
+    assert sorted(p.name for p in nb.iterdir()) == sorted(f"{current}.rhs-10.py311{s}" for s in (".nbi", ".1.nbc"))

@@ -208,3 +208,20 @@ def test_thread_tuner_reacts_at_once_to_load_arriving_late_in_a_long_run():
             switched_at = s
     # one slow epoch (about 0.25 s of steps) triggers the probe: a few epochs, not 128
     assert switched_at is not None and switched_at - arrives < 100, (switched_at, t.summary())
+
+
+def test_idle_openmp_workers_sleep_rather_than_spin():
+    # Numba's OpenMP layer (libgomp) spins idle workers after every parallel region unless told
+    # otherwise; on cores busy with other work that spinning is CPU taken from them. The solver
+    # asks for passive waiting before the layer loads, and a user's own choice is kept.
+    import os
+    import subprocess
+    import sys
+
+    code = "import solver, os; print(os.environ['OMP_WAIT_POLICY'], os.environ['KMP_BLOCKTIME'])"
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "KMP_BLOCKTIME")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["PASSIVE", "0"]
+    env["OMP_WAIT_POLICY"] = "ACTIVE"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split()[0] == "ACTIVE"
