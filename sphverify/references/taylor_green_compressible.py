@@ -482,6 +482,8 @@ class Solution:
         out = []
         for f in c:
             fw = f * weight
+            # BLAS products on one thread (sphverify sets OPENBLAS_NUM_THREADS=1 unless the user
+            # chose): 10x faster than einsum's loops; more BLAS threads would spin on busy cores
             a = px @ fw[self._pos_rows] + np.conj(px[:, 1:] @ np.conj(fw[self._neg_rows]))
             out.append(np.real(np.einsum("pa,pa->p", a, py)))
         return np.array(out) / (self.n * self.n)
