@@ -53,6 +53,26 @@ def prune_stale(directory: Path, source_tag: str) -> list[Path]:
     return removed
 
 
+_announced = False
+
+
+def _announce_compilation(directory: Path, modname: str):
+    """Say once per process, on stderr, that this configuration's functions are compiled now
+    (no Numba index of the generated module yet): a one-time cost, 10-25 s on 2 busy cores for the
+    11 functions of a Taylor-Green run (measured), paid again only when the solver changes."""
+    global _announced
+    from solver.cache_guard import numba_cache_subdir
+
+    if _announced:
+        return
+    if any(numba_cache_subdir(directory).glob(f"{modname}.*.nbi")) or any(
+            (directory / "__pycache__").glob(f"{modname}.*.nbi")):
+        return
+    _announced = True
+    print(f"solver: compiling this configuration's functions (one time, about 10-25 s; cached in "
+          f"{directory.parent})", file=sys.stderr, flush=True)
+
+
 def _solver_source_hash() -> str:
     h = hashlib.sha1()
     for f in sorted(_SOLVER_DIR.glob("*.py")):
@@ -124,6 +144,7 @@ def specialise(template: str, bindings: dict):
             f.write(text)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
+    _announce_compilation(directory, modname)
     mspec = importlib.util.spec_from_file_location(modname, path)
     module = importlib.util.module_from_spec(mspec)
     sys.modules[modname] = module
