@@ -319,5 +319,39 @@ def test_the_default_reference_is_accepted_and_a_warm_one_costs_nothing():
 def test_a_tiny_mach_number_is_a_range_error():
     from sphverify.config import ConfigError, RunConfig
 
-    with pytest.raises(ConfigError, match=r"mach.*1e-06"):
+    with pytest.raises(ConfigError, match=r"mach.*1e-09"):
         RunConfig.build(CASE, resolution=12, mach=1e-300)
+
+
+def test_a_killed_and_resumed_run_scores_exactly_as_a_straight_one(tmp_path):
+    # A run stopped mid-way (after its second output was checkpointed) and resumed in a "new
+    # process" (the in-memory reference dropped, the disk cache partly filled by the first
+    # attempt) records bitwise the same series, reference metrics included: the reference at a
+    # time is interpolated from the same stored nodes whatever was marched or loaded before.
+    from sphverify.config import RunConfig
+    from sphverify.runner import run_case
+
+    config = RunConfig.build(CASE, resolution=12, t_end=0.1, n_outputs=4, threads=1, mach=0.2)
+    straight = run_case(CASE, config)
+    wc.solution.cache_clear()
+    for folder in (tmp_path / "cache" / "references").iterdir():  # the new process starts cold
+        for f in folder.iterdir():
+            f.unlink()
+
+    class Killed(Exception):
+        pass
+
+    def kill_after(step, n_steps, t):
+        if step == n_steps // 2 + 1:
+            raise Killed
+
+    ckpt = tmp_path / "c.npz"
+    with pytest.raises(Killed):
+        run_case(CASE, config, progress=kill_after, checkpoint=ckpt)
+    assert ckpt.is_file()
+    wc.solution.cache_clear()
+    resumed = run_case(CASE, config, checkpoint=ckpt)
+    assert set(resumed.data_vars) == set(straight.data_vars)
+    for name in straight.data_vars:
+        np.testing.assert_array_equal(resumed[name].values, straight[name].values, err_msg=name)
+    assert "discretisation_error_l1" in straight

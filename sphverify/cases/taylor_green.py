@@ -31,9 +31,9 @@ class TaylorGreen(Case):
     default_t_end = 1.0
     parameters = (
         Option("re", 100.0, float, "Reynolds number U L / nu", low=1.0, high=1e6),
-        # low 1e-6: c0 = U / Ma and its square stay finite (below it the solver's step alone is
+        # low 1e-9: c0 = U / Ma and its square stay finite (far below it the solver's step alone is
         # far past every cost limit)
-        Option("mach", 0.1, float, "Mach number U / c0", low=1e-6, high=0.3),
+        Option("mach", 0.1, float, "Mach number U / c0", low=1e-9, high=0.3),
         Option("reference", "weakly-compressible", str, "also measure against the weakly-compressible flow at "
                "this Mach number (discretisation_error_l1, compressibility_error_l1; computed spectrally once "
                "per flow and kept in the cache folder: the first run of a flow marches it, about 3 s per unit "
