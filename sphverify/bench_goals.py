@@ -11,8 +11,13 @@
 - **threads**: steps per second on 1 and 2 fixed threads and with the default (the policy's
   start plus ``ThreadTuner``), round-robin, on a quiet machine and again while one competing
   CPU-bound process runs (started and stopped by the benchmark), so both ratios come from one run;
-- **cold start**: a fresh process with empty Numba and generated-code caches running the
-  smallest Taylor-Green run, against the same process with warm caches.
+- **cold start**: a fresh process with an empty cache folder (generated code, Numba's cache,
+  references) running the smallest Taylor-Green run, against the same process with warm caches;
+- **reference cost**: the default Taylor-Green run of the issue's command line (res 40, t = 2,
+  one thread) in fresh processes sharing an empty cache folder: the first (marches the
+  weakly-compressible reference), a second identical one (loads it: its ``reference_time_s``),
+  and the same run with ``--reference none``; the whole-process CPU time of the warm run over
+  the run without the reference (goal <= 1.2x), so the machine's load hits both alike.
 
 Writes an xarray dataset and prints a table; the load average is recorded with each part.
 """
@@ -158,11 +163,26 @@ def thread_ratios(resolution=100, repeats=5, sample_s=2.0):
     return result
 
 
+def _child_cpu() -> float:
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _fresh_cache_env(folder) -> dict:
+    """The environment of a process whose whole cache is ``folder`` (NUMBA_CACHE_DIR unset, so
+    Numba's cache follows the toolkit's folder)."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["SPHVERIFY_CACHE_DIR"] = str(folder)
+    return env
+
+
 def cold_start():
     """(cold, warm) seconds of ``sphverify run taylor-green --resolution 16 --t-end 0.01`` in a
-    fresh process: empty caches, then the same caches again."""
+    fresh process: an empty cache folder, then the same folder again."""
     with tempfile.TemporaryDirectory() as d:
-        env = dict(os.environ, NUMBA_CACHE_DIR=os.path.join(d, "numba"), SPHVERIFY_CACHE_DIR=os.path.join(d, "gen"))
+        env = _fresh_cache_env(os.path.join(d, "cache"))
         cmd = [sys.executable, "-m", "sphverify.cli", "run", "taylor-green", "--resolution", "16", "--t-end", "0.01",
                "--n-outputs", "1", "--threads", "1", "--quiet", "--overwrite", "--out", os.path.join(d, "run.nc")]
         times = []
@@ -171,6 +191,33 @@ def cold_start():
             subprocess.run(cmd, env=env, check=True, capture_output=True)
             times.append(time.perf_counter() - t0)
     return times[0], times[1]
+
+
+REFERENCE_RUN = ["taylor-green", "--scheme", "5", "--viscosity", "mg", "--resolution", "40", "--hdx", "2",
+                 "--cfl", "2", "--shifting", "delta-plus", "--t-end", "2", "--threads", "1"]
+
+
+def reference_cost() -> dict:
+    """Timings of ``REFERENCE_RUN`` in fresh processes sharing one empty cache folder: the
+    first run (cold reference), a second identical run, and ``--reference none`` (twice each
+    after the first, alternating); per run the dataset's clocks and the process's CPU time."""
+    from sphverify.io import read_dataset
+
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        env = _fresh_cache_env(os.path.join(d, "cache"))
+        for label in ("first", "warm", "none", "warm2", "none2"):
+            path = os.path.join(d, f"{label}.nc")
+            extra = ["--reference", "none"] if label.startswith("none") else []
+            cpu0 = _child_cpu()
+            subprocess.run([sys.executable, "-m", "sphverify.cli", "run", *REFERENCE_RUN, *extra, "--quiet",
+                            "--overwrite", "--out", path], env=env, check=True, capture_output=True)
+            ds = read_dataset(path)
+            out[label] = {k: float(ds.attrs[k]) for k in ("solver_time_s", "reference_time_s", "wall_time_s")}
+            out[label]["cpu_s"] = _child_cpu() - cpu0
+            out[label]["load"] = _load()
+            ds.close()
+    return out
 
 
 def run_goals(resolution=80, thread_resolution=100, progress=print) -> xr.Dataset:
@@ -192,6 +239,11 @@ def run_goals(resolution=80, thread_resolution=100, progress=print) -> xr.Datase
     thr = thread_ratios(thread_resolution)
     cold, warm = cold_start()
     progress(f"cold start {cold:.1f} s, warm {warm:.1f} s")
+    ref = reference_cost()
+    ref_ratio = (ref["warm"]["cpu_s"] + ref["warm2"]["cpu_s"]) / (ref["none"]["cpu_s"] + ref["none2"]["cpu_s"])
+    progress(f"reference: first run {ref['first']['reference_time_s']:.2f} s, later runs "
+             f"{ref['warm']['reference_time_s']:.2f} / {ref['warm2']['reference_time_s']:.2f} s; warm / none "
+             f"process CPU {ref_ratio:.2f}x (load {ref['none2']['load']:.2f})")
     data = {
         "neighbour_share": ((), share, {"long_name": "neighbour builds + reorderings / wall time, shifted run"}),
         "shifting_share": ((), shift, {"long_name": "shifting passes / wall time (incl. any rebuild they trigger)"}),
@@ -202,6 +254,13 @@ def run_goals(resolution=80, thread_resolution=100, progress=print) -> xr.Datase
                                                                   "gradient (antuono-lagged) / without"}),
         "symplectic_rhs_per_step": ((), rps),
         "cold_start_s": ((), cold), "warm_start_s": ((), warm),
+        "reference_first_s": ((), ref["first"]["reference_time_s"],
+                              {"long_name": "reference_time_s of the first default Taylor-Green run (the march)"}),
+        "reference_warm_s": ((), max(ref["warm"]["reference_time_s"], ref["warm2"]["reference_time_s"]),
+                             {"long_name": "reference_time_s of a later identical run (the larger of two)"}),
+        "reference_warm_ratio": ((), ref_ratio, {"long_name": "process CPU of the default Taylor-Green run with a "
+                                                              "warm reference / with --reference none"}),
+        "reference_run_solver_s": ((), ref["none"]["solver_time_s"]),
     }
     coords = {"cfl": [r[0] for r in cfl_rows]}
     data["cfl_steps"] = (("cfl",), [r[1] for r in cfl_rows])
@@ -251,6 +310,11 @@ def table(ds) -> str:
         ("symplectic + shifting RHS/step", f"{float(ds.symplectic_rhs_per_step):.2f}",
          *goal(ds.symplectic_rhs_per_step, "==", 2.0, "2")),
         ("cold start (empty caches)", f"{float(ds.cold_start_s):.1f} s (warm {float(ds.warm_start_s):.1f} s)", "", ""),
+        ("reference, first run", f"{float(ds.reference_first_s):.1f} s", "", ""),
+        ("reference, later identical run", f"{float(ds.reference_warm_s):.2f} s",
+         *goal(ds.reference_warm_s, "<=", 0.5, "0.5 s")),
+        ("warm reference / --reference none (CPU)", f"{float(ds.reference_warm_ratio):.2f}x",
+         *goal(ds.reference_warm_ratio, "<=", 1.2, "1.2x")),
     ]
     for c in ds.cfl.values:
         s = ds.sel(cfl=c)

@@ -38,7 +38,8 @@ class TaylorGreen(Case):
                "this Mach number (discretisation_error_l1, compressibility_error_l1; computed spectrally once "
                "per flow and kept in the cache folder: the first run of a flow marches it, about 3 s per unit "
                "time at Re 100, Ma 0.1 on one quiet core, longer at low Ma or above Re 150; every later run of "
-               "that flow, any t_end or outputs, loads it: 0.1-0.4 s, measured), or none",
+               "that flow, any t_end or outputs, loads it: 0.17 s of CPU at resolution 40 with 51 outputs, "
+               "0.5-1 s of wall time at a load of 8 on 2 cores, measured), or none",
                choices=("weakly-compressible", "none")),
     )
     # Quinlan et al. (2006): O(h^2) at fixed large h/dx until the dx/h floor
