@@ -1,8 +1,8 @@
 """One cache folder, and a corrupt Numba cache file is a cache miss, not an error.
 
 ``cache_root()`` is the one folder of everything the toolkit caches: the generated solver
-modules (``generated/``), Numba's compiled code of every solver function (``numba/``, by
-pointing Numba's ``CACHE_DIR`` there unless ``NUMBA_CACHE_DIR`` is set) and the reference
+modules (``generated/``), Numba's compiled code of every solver function (``numba/``, by a
+cache locator for the solver's source folders only, unless ``NUMBA_CACHE_DIR`` is set) and the reference
 solutions (``references/``). It is ``$SPHVERIFY_CACHE_DIR`` when set, else the per-user
 ``$XDG_CACHE_HOME/sphverify`` (``~/.cache/sphverify``), the same for ``make`` and for the
 command typed by hand.
@@ -62,17 +62,46 @@ def _remove_entry(cache) -> list[str]:
     return removed
 
 
+_SOLVER_DIR = os.path.dirname(os.path.abspath(__file__))
+
+
+def _install_solver_locator(caching):
+    """Put the cache of the solver's own functions (``solver/*.py`` and the generated modules
+    in ``cache_root() / "generated"``) under ``numba_cache_dir()``: a Numba cache locator tried
+    before Numba's own, for those source folders only (other code keeps Numba's default), and
+    not at all when the user set ``NUMBA_CACHE_DIR``."""
+
+    class SolverCacheLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
+        def __init__(self, py_func, py_file):
+            self._py_file = py_file
+            self._lineno = py_func.__code__.co_firstlineno
+            self._cache_path = str(numba_cache_subdir(os.path.dirname(os.path.abspath(py_file))))
+
+        def get_cache_path(self):
+            return self._cache_path
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if os.environ.get("NUMBA_CACHE_DIR"):
+                return None
+            folder = os.path.dirname(os.path.abspath(py_file))
+            if folder not in (_SOLVER_DIR, os.path.abspath(cache_root() / "generated")):
+                return None
+            return super().from_function(py_func, py_file)
+
+    locators = caching.CacheImpl._locator_classes
+    if not any(getattr(k, "__name__", "") == "SolverCacheLocator" for k in locators):
+        locators.insert(0, SolverCacheLocator)
+
+
 def install():
     """Make every Numba cache load robust to corrupt files (idempotent)."""
     global _INSTALLED
     if _INSTALLED:
         return
-    from numba.core import caching, config
+    from numba.core import caching
 
-    if not os.environ.get("NUMBA_CACHE_DIR"):
-        # read by Numba's cache locator at each function's first compilation, so setting it
-        # here (before any solver function is defined) moves every solver cache entry
-        config.CACHE_DIR = str(numba_cache_dir())
+    _install_solver_locator(caching)
     original = caching.Cache.load_overload
 
     def load_overload(self, sig, target_context):

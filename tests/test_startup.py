@@ -43,20 +43,26 @@ def test_one_cache_folder_moved_by_the_environment(tmp_path, monkeypatch):
 
 
 def test_numba_compiles_into_the_cache_folder(tmp_path):
-    # a fresh process: importing the solver points Numba's cache at the toolkit's folder
-    # (unless NUMBA_CACHE_DIR says otherwise), so make and the command by hand share it
+    # a fresh process: the solver's functions keep their Numba cache in the toolkit's folder
+    # (unless NUMBA_CACHE_DIR says otherwise), so make and the command by hand share it; other
+    # code's cache stays where Numba puts it (next to its source)
     import os
     import subprocess
     import sys
 
+    (tmp_path / "user_mod.py").write_text("from numba import njit\n\n@njit(cache=True)\ndef f(x):\n    return x\n")
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    env["SPHVERIFY_CACHE_DIR"] = str(tmp_path)
-    code = "import solver, numba.core.config as c; print(c.CACHE_DIR)"
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == str(tmp_path / "numba")
+    env["SPHVERIFY_CACHE_DIR"] = str(tmp_path / "c")
+    env["PYTHONPATH"] = f"{tmp_path}{os.pathsep}{env.get('PYTHONPATH', '')}"
+    code = ("import solver, user_mod; from solver.integrators import _axpy_flat; "
+            "print(_axpy_flat._cache._cache_path); print(user_mod.f._cache._cache_path)")
+    run = dict(env=env, capture_output=True, text=True, check=True, cwd=tmp_path)
+    ours, theirs = subprocess.run([sys.executable, "-c", code], **run).stdout.split()
+    assert ours.startswith(str(tmp_path / "c" / "numba" / "solver_"))
+    assert theirs == str(tmp_path / "__pycache__")
     env["NUMBA_CACHE_DIR"] = str(tmp_path / "mine")
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == str(tmp_path / "mine")
+    ours, _ = subprocess.run([sys.executable, "-c", code], **run).stdout.split()
+    assert ours.startswith(str(tmp_path / "mine"))
 
 
 def test_stale_generated_modules_and_their_numba_entries_are_pruned(tmp_path, monkeypatch):
