@@ -37,6 +37,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -261,6 +262,7 @@ class Solution:
         self._next_state = self._initial  # full state at node len(_chunks) * CHUNK_NODES
         self._unresolved_at: int | None = None  # first node known to fail the tail check
         self.steps_marched = 0  # RK4 steps this object computed (not loaded)
+        self._thread_lock = threading.Lock()
         self.chunks_loaded = 0
         self._key = _flow_key(flow)
         folder = references_dir() if cache else None
@@ -322,7 +324,7 @@ class Solution:
         if self._dir is None:
             return
         path = self._chunk_path(k)
-        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.{threading.get_ident()}.tmp.npz")
         header = self._header(k)
         try:
             tail = np.array(tail)
@@ -413,6 +415,10 @@ class Solution:
     def _ensure_nodes(self, count: int):
         """Make nodes ``0 .. count - 1`` available: load chunks from disk or march them (under
         the flow's lock, so two processes never march the same chunk)."""
+        with self._thread_lock:  # runs of one flow may share this object from several threads
+            self._ensure_nodes_locked(count)
+
+    def _ensure_nodes_locked(self, count: int):
         if self._unresolved_at is not None and count > self._unresolved_at:
             raise self._unresolved_error(self._unresolved_at * self.node_dt)
         while len(self._chunks) * CHUNK_NODES < count:
