@@ -113,15 +113,28 @@ CACHE_FORMAT = 2
 _warned: set = set()
 
 
+def _march_source() -> bytes:
+    """The source of everything the stored nodes depend on: the right-hand side, the RK4 step,
+    the initial state and grid, the march of a chunk and the step size (an edit of how nodes
+    are evaluated or stored elsewhere in this module does not invalidate the caches)."""
+    import inspect
+
+    parts = [Solution.__init__, Solution._forward, Solution._backward, Solution._rhs, Solution._rk4,
+             Solution._march_chunk, Solution._check_resolved, _sound_speed_squared, _initial_density, base_step]
+    try:
+        return "".join(inspect.getsource(f) for f in parts).encode()
+    except (OSError, TypeError):  # no source (a frozen install): the module's bytes instead
+        try:
+            return Path(__file__).read_bytes()
+        except OSError:
+            return b""
+
+
 def _flow_key(flow: WeaklyCompressibleTaylorGreen) -> str:
     """Hash of everything the stored nodes depend on: the flow, the marching constants and the
-    source of the right-hand side (this module), so an edit of the equations starts afresh."""
-    try:
-        source = Path(__file__).read_bytes()
-    except OSError:
-        source = b""
+    source of the march (``_march_source``), so an edit of the equations starts afresh."""
     desc = repr((CACHE_FORMAT, flow, CFL, NODE_EVERY, CHUNK_NODES, TAIL_TOLERANCE)).encode()
-    return hashlib.sha256(desc + source).hexdigest()[:20]
+    return hashlib.sha256(desc + _march_source()).hexdigest()[:20]
 
 
 def references_dir() -> Path | None:
@@ -160,10 +173,8 @@ def prune_stale_references(folder: Path | None = None, keep: set | None = None) 
 
 @lru_cache(maxsize=1)
 def _source_tag() -> str:
-    try:
-        return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:8]
-    except OSError:
-        return "nosource"
+    """Tag of the march's source in the cache folder names (folders of another tag: pruned)."""
+    return hashlib.sha256(_march_source()).hexdigest()[:8]
 
 
 def _checksum(header: bytes, arrays) -> str:
