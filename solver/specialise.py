@@ -34,15 +34,13 @@ _pruned = False
 
 
 def cache_dir() -> Path:
-    """Where generated modules (and Numba's cache of them) live: ``$SPHVERIFY_CACHE_DIR``, else
-    the per-user cache ``$XDG_CACHE_HOME/sphverify/generated`` (``~/.cache/...``). Never inside
-    the installed package: a wheel must not ship them and site-packages need not be writable."""
-    env = os.environ.get("SPHVERIFY_CACHE_DIR")
-    if env:
-        d = Path(env)
-    else:
-        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-        d = Path(base) / "sphverify" / "generated"
+    """Where generated modules live: ``generated/`` of the toolkit's one cache folder
+    (``solver.cache_guard.cache_root``: ``$SPHVERIFY_CACHE_DIR``, else ``~/.cache/sphverify``;
+    Numba's cache of them is under its ``numba/``). Never inside the installed package: a wheel
+    must not ship them and site-packages need not be writable."""
+    from solver.cache_guard import cache_root
+
+    d = cache_root() / "generated"
     d.mkdir(parents=True, exist_ok=True)
     return d
 
@@ -50,17 +48,40 @@ def cache_dir() -> Path:
 def prune_stale(directory: Path, source_tag: str) -> list[Path]:
     """Remove generated modules of other solver sources (``_sphv_*`` files whose source tag is
     not ``source_tag``) and their Numba cache files; returns what was removed."""
+    from solver.cache_guard import numba_cache_subdir
+
     removed = []
+    numba_dirs = [directory / "__pycache__", numba_cache_subdir(directory)]
     for f in directory.glob("_sphv_*.py"):
         parts = f.stem.split("_")
         if len(parts) >= 5 and parts[-2] != source_tag:
-            for g in [f, *(directory / "__pycache__").glob(f"{f.stem}.*")]:
+            for g in [f, *(g for d in numba_dirs for g in d.glob(f"{f.stem}.*"))]:
                 try:
                     g.unlink()
                     removed.append(g)
                 except OSError:  # another process pruned it first
                     pass
     return removed
+
+
+_announced = False
+
+
+def _announce_compilation(directory: Path, modname: str):
+    """Say once per process, on stderr, that this configuration's functions are compiled now
+    (no Numba index of the generated module yet): a one-time cost, 10-25 s on 2 busy cores for the
+    11 functions of a Taylor-Green run (measured), paid again only when the solver changes."""
+    global _announced
+    from solver.cache_guard import numba_cache_subdir
+
+    if _announced:
+        return
+    if any(numba_cache_subdir(directory).glob(f"{modname}.*.nbi")) or any(
+            (directory / "__pycache__").glob(f"{modname}.*.nbi")):
+        return
+    _announced = True
+    print(f"solver: compiling this configuration's functions (one time, about 10-25 s; cached in "
+          f"{directory.parent})", file=sys.stderr, flush=True)
 
 
 def _solver_source_hash() -> str:
@@ -155,6 +176,7 @@ def specialise(template: str, bindings: dict):
                 os.unlink(tmp)
             raise OSError(e.errno, f"cannot write the solver's generated code in {directory} ({e.strerror}); "
                           "set SPHVERIFY_CACHE_DIR to a writable folder with free space") from None
+    _announce_compilation(directory, modname)
     mspec = importlib.util.spec_from_file_location(modname, path)
     module = importlib.util.module_from_spec(mspec)
     sys.modules[modname] = module
