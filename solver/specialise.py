@@ -34,16 +34,30 @@ def cache_dir() -> Path:
     return d
 
 
-def prune_stale(directory: Path, source_tag: str) -> list[Path]:
+#: A generated module of another solver source is pruned once it has not been written for this
+#: long: the cache folder is per user, shared by every checkout and installed copy, and a
+#: checkout with other sources may be running now (its module must not vanish under it).
+STALE_AFTER_S = 24 * 3600.0
+
+
+def prune_stale(directory: Path, source_tag: str, older_than_s: float = STALE_AFTER_S) -> list[Path]:
     """Remove generated modules of other solver sources (``_sphv_*`` files whose source tag is
-    not ``source_tag``) and their Numba cache files; returns what was removed."""
+    not ``source_tag``, unmodified for ``older_than_s``) and their Numba cache files; returns
+    what was removed."""
+    import time
+
     from solver.cache_guard import numba_cache_subdir
 
     removed = []
     numba_dirs = [directory / "__pycache__", numba_cache_subdir(directory)]
+    now = time.time()
     for f in directory.glob("_sphv_*.py"):
         parts = f.stem.split("_")
-        if len(parts) >= 5 and parts[-2] != source_tag:
+        try:
+            recent = now - f.stat().st_mtime < older_than_s
+        except OSError:
+            continue
+        if len(parts) >= 5 and parts[-2] != source_tag and not recent:
             for g in [f, *(g for d in numba_dirs for g in d.glob(f"{f.stem}.*"))]:
                 try:
                     g.unlink()

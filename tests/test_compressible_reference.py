@@ -281,6 +281,14 @@ def test_stale_cache_folders_are_pruned(tmp_path):
     (stale / "chunk_000000.npz").write_bytes(b"old")
     current = folder / f"taylor_green_wc_0123456789abcdef0123_{wc._source_tag()}"
     current.mkdir()
+    # another source's folder in use today (another checkout may be running) stays
+    assert wc.prune_stale_references(folder) == [] and stale.is_dir()
+    import os
+    import time
+
+    day_ago = time.time() - 2 * 24 * 3600
+    for p in (stale, stale / "chunk_000000.npz"):
+        os.utime(p, (day_ago, day_ago))
     removed = wc.prune_stale_references(folder)
     assert removed == [stale] and not stale.exists() and current.is_dir()
 

@@ -80,6 +80,13 @@ def test_stale_generated_modules_and_their_numba_entries_are_pruned(tmp_path, mo
         (gen / f"{stem}.py").write_text("# generated\n")
         (nb / f"{stem}.rhs-10.py311.nbi").write_bytes(b"index")
         (nb / f"{stem}.rhs-10.py311.1.nbc").write_bytes(b"code")
+    assert prune_stale(gen, "bbbbbbbb") == []  # written just now: another checkout may be using it
+    import os
+    import time
+
+    day_ago = time.time() - 2 * 24 * 3600
+    for p in gen.iterdir():
+        os.utime(p, (day_ago, day_ago))
     removed = prune_stale(gen, "bbbbbbbb")
     assert len(removed) == 3 and all(stale in p.name for p in removed)
     assert sorted(p.name for p in nb.iterdir()) == sorted(f"{current}.rhs-10.py311{s}" for s in (".nbi", ".1.nbc"))

@@ -151,21 +151,29 @@ def references_dir() -> Path | None:
         return None
 
 
-def prune_stale_references(folder: Path | None = None, keep: set | None = None) -> list[Path]:
-    """Remove cache folders of this reference made by another source of this module (their key
-    is not one this source would compute for the flows in them); returns what was removed.
-    ``keep``: keys that stay. Called from ``Solution`` for its own folder's siblings once a process."""
+def prune_stale_references(folder: Path | None = None, keep: set | None = None,
+                            older_than_s: float = 24 * 3600.0) -> list[Path]:
+    """Remove cache folders of this reference made by another source of the march (their tag
+    is not this source's) and untouched for ``older_than_s``; returns what was removed.
+    ``keep``: folder names that stay. Called from ``Solution`` once a process."""
     import shutil
+
+    import time
 
     folder = folder if folder is not None else references_dir()
     if folder is None:
         return []
     tag = _source_tag()
     removed = []
+    now = time.time()
     for d in folder.glob("taylor_green_wc_*"):
         if not d.is_dir() or (keep and d.name in keep):
             continue
-        if not d.name.endswith(f"_{tag}"):
+        try:  # untouched for a day: a checkout of another source may be using it now
+            recent = now - max([d.stat().st_mtime] + [f.stat().st_mtime for f in d.iterdir()]) < older_than_s
+        except OSError:
+            continue
+        if not d.name.endswith(f"_{tag}") and not recent:
             shutil.rmtree(d, ignore_errors=True)
             removed.append(d)
     return removed
