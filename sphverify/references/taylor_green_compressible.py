@@ -43,6 +43,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 #: Largest |coefficient| of the outermost retained shell (max(|i|, |j|) = the last wavenumber
 #: index below the 2/3 cut), relative to the largest, at which the reference counts as
@@ -507,10 +508,12 @@ class Solution:
         out = []
         for f in c:
             fw = f * weight
-            # BLAS products on one thread (sphverify sets OPENBLAS_NUM_THREADS=1 unless the user
-            # chose): 10x faster than einsum's loops; more BLAS threads would spin on busy cores
-            a = px @ fw[self._pos_rows] + np.conj(px[:, 1:] @ np.conj(fw[self._neg_rows]))
-            out.append(np.real(np.einsum("pa,pa->p", a, py)))
+            # a compiled loop, not BLAS: a BLAS product's rounding depends on its thread count
+            # (measured: 186 of 6800 entries of a 400x33 @ 33x17 complex product differ between
+            # OPENBLAS_NUM_THREADS 1 and 2), and the reference must give the same numbers in a
+            # sweep's workers, on a Dask cluster and in the user's own process
+            out.append(_interpolant(px, np.ascontiguousarray(fw[self._pos_rows]),
+                                    np.ascontiguousarray(fw[self._neg_rows]), py))
         return np.array(out) / (self.n * self.n)
 
     def _powers(self, x):
@@ -525,6 +528,27 @@ class Solution:
         """Velocity (N x 2) of the weakly-compressible flow at points ``pos`` (N x 2) and ``t``."""
         c = self.coefficients(t)
         return self._evaluate(c, np.asarray(pos, dtype=float)).T
+
+
+@njit(cache=True)
+def _interpolant(px, pos_rows, neg_rows, py):
+    """``Re sum_a py[p, a] (sum_j px[p, j] P[j, a] + conj(sum_j px[p, j + 1] conj(Q[j, a])))``
+    for each point ``p``: the trigonometric interpolant of ``_evaluate`` with ``P`` the kept rows
+    of wavenumber 0 .. top and ``Q`` those of -1 .. -top, summed in a fixed order."""
+    n, cols = px.shape[0], pos_rows.shape[1]
+    out = np.empty(n)
+    for p in range(n):
+        s = 0.0
+        for a in range(cols):
+            acc = 0j
+            for j in range(pos_rows.shape[0]):
+                acc += px[p, j] * pos_rows[j, a]
+            neg = 0j
+            for j in range(neg_rows.shape[0]):
+                neg += px[p, j + 1] * np.conj(neg_rows[j, a])
+            s += ((acc + np.conj(neg)) * py[p, a]).real
+        out[p] = s
+    return out
 
 
 @lru_cache(maxsize=8)
