@@ -12,6 +12,7 @@ Thresholds file::
     max = 0.05                       # and/or min = ...; at least one
     where = { scheme = "5", resolution = 64 }   # optional; matched against each run's config
     origin = "regression"            # required: where the bound comes from (below)
+    claim = "ci.taylor-green"        # the id of the claim it guards (sphverify.claims)
     note = "measured 0.031 on 2026-12-13; bound = 1.5x"
     statistic = "final"              # optional: "final" (default, one value per run) or
                                      # "observed_order" (one value per line of the matched runs)
@@ -63,7 +64,8 @@ from sphverify.config import ConfigError
 
 CLI_NAME = "check"
 
-THRESHOLD_KEYS = ("case", "metric", "max", "min", "where", "note", "statistic", "against", "origin", "varying")
+THRESHOLD_KEYS = ("case", "metric", "max", "min", "where", "note", "statistic", "against", "origin", "varying",
+                  "claim")
 STATISTICS = ("final", "observed_order")
 ORIGINS = ("theory", "order", "regression")
 def _default_thresholds() -> Path:
@@ -92,6 +94,7 @@ class Threshold:
     against: str = "resolution"
     origin: str = "regression"
     varying: tuple = ()
+    claim: str = ""  # the id of the claim it guards (sphverify.claims)
 
     @property
     def label(self) -> str:
@@ -185,8 +188,16 @@ def parse_threshold(entry: dict, index: int, source: str = "thresholds") -> Thre
     for v in varying:
         if v not in option_names(case):
             raise ConfigError(f"{name}: varying: unknown option {v!r}")
+    claim_id = entry.get("claim", "")
+    if claim_id:
+        from sphverify.claims import CLAIMS
+
+        if not isinstance(claim_id, str) or claim_id not in CLAIMS:
+            raise ConfigError(f"{name}: claim: {claim_id!r} is not a claim of sphverify.claims; known: "
+                              + ", ".join(sorted(CLAIMS)))
     return Threshold(index=index, case=case.name, metric=entry["metric"], where=typed_where, note=note,
-                     statistic=statistic, against=against, origin=origin, varying=tuple(varying), **bounds)
+                     statistic=statistic, against=against, origin=origin, varying=tuple(varying), claim=claim_id,
+                     **bounds)
 
 
 # --------------------------------------------------------------------------------------------
@@ -288,8 +299,8 @@ def _row(threshold, run_label, value, result, detail=""):
         f"order({threshold.metric} vs {threshold.against})"
     where = ", ".join(f"{k}={v}" for k, v in threshold.where.items()) or "*"
     ok_value = value is not None and math.isfinite(value)
-    return {"threshold": threshold.index, "origin": threshold.origin, "metric": metric, "where": where,
-            "run": run_label,
+    return {"threshold": threshold.index, "origin": threshold.origin, "claim": threshold.claim, "metric": metric,
+            "where": where, "run": run_label,
             "value": value if ok_value else math.nan, "bound": bound,
             "margin": margin(threshold, value) if ok_value else math.nan, "result": result, "detail": detail}
 

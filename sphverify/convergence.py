@@ -74,6 +74,7 @@ MIN_VERDICT_POINTS = 3  # a slope from two points cannot tell an order from a be
 MIN_VERDICT_SPAN = 2.0  # finest / coarsest resolution of the fitted points
 HDX_LAW_RTOL = 1e-3  # a run is on an h/dx law when its hdx is within this of the law (rounded values)
 PASS, FAIL, INCONCLUSIVE = "PASS", "FAIL", "INCONCLUSIVE"
+DIAGNOSTIC = "DIAGNOSTIC"  # a fit a claim shows without judging it (counted nowhere)
 # metric kinds (declared by each case): an error has exact value 0 and a ratio exact value 1,
 # so Richardson extrapolation (which estimates an unknown exact value) is not applied to them
 METRIC_KINDS = ("error", "ratio", "quantity")
@@ -226,8 +227,11 @@ def spacing(against: str, values) -> np.ndarray:
 
 
 def fit_verdict(fit: OrderFit, expected_order=None, min_order=None,
-                order_tolerance=DEFAULT_ORDER_TOLERANCE) -> tuple[str, str]:
-    """(verdict, reason) of an observed-order fit (module docstring, *Verdict*)."""
+                order_tolerance=DEFAULT_ORDER_TOLERANCE, max_distance=None) -> tuple[str, str]:
+    """(verdict, reason) of an observed-order fit (module docstring, *Verdict*). With
+    ``max_distance`` (a claim's accuracy floor: the error no refinement of this study removes,
+    e.g. O(Ma^2)), an error that does not fall is judged: INCONCLUSIVE when its finest value is
+    within ``max_distance`` (converged to the claim's accuracy), FAIL when it is not."""
     used = fit.used
     n = int(used.sum())
     if n < MIN_VERDICT_POINTS:
@@ -237,6 +241,12 @@ def fit_verdict(fit: OrderFit, expected_order=None, min_order=None,
     if fit.x[used].size and not (ratio >= MIN_VERDICT_SPAN):
         return INCONCLUSIVE, f"resolution span {ratio:.3g}x < {MIN_VERDICT_SPAN:g}x"
     errors = fit.error[used]  # coarse to fine
+    if not errors[-1] < errors[0] and max_distance is not None:
+        if errors[-1] <= max_distance:
+            return INCONCLUSIVE, (f"error does not fall ({errors[0]:.3g} -> {errors[-1]:.3g}) but is within the "
+                                  f"claim's accuracy {max_distance:.3g}: at a floor below it")
+        return FAIL, (f"does not converge: error {errors[0]:.3g} at the coarsest, {errors[-1]:.3g} at the finest "
+                      f"(> the claim's accuracy {max_distance:.3g})")
     if not errors[-1] < errors[0]:
         return INCONCLUSIVE, (f"error does not fall ({errors[0]:.3g} at the coarsest, {errors[-1]:.3g} at the "
                               "finest point): a floor (time step, Mach number, dx/h) or instability dominates")
@@ -246,6 +256,27 @@ def fit_verdict(fit: OrderFit, expected_order=None, min_order=None,
     if fit.order >= p_min:
         return PASS, f"order {fit.order:.3g} >= {p_min:.3g}"
     return FAIL, f"order {fit.order:.3g} < {p_min:.3g}"
+
+
+def floor_verdict(fit: OrderFit, expected_order: float, floor_fraction=DEFAULT_FLOOR_FRACTION) -> tuple[str, str]:
+    """(verdict, reason) of the claim "at fixed h/dx the error stalls at a dx/h floor" on a line
+    of at least ``MIN_VERDICT_POINTS`` points: PASS when the finest segment's local order is
+    below ``floor_fraction`` times the theory order (the line levels off; the floor is about the
+    finest error), FAIL when the error grows there (local order < -0.5: diverging, not
+    stalling), INCONCLUSIVE while it still converges (the floor lies below the finest error)."""
+    n = int(np.isfinite(fit.error).sum())
+    if n < MIN_VERDICT_POINTS:
+        return INCONCLUSIVE, f"{n} point(s); a verdict needs >= {MIN_VERDICT_POINTS}"
+    lo = [float(v) for v in fit.local_orders if np.isfinite(v)]
+    shown = ", ".join(f"{v:.2g}" for v in lo)
+    last, finest = lo[-1], float(fit.error[-1])
+    if last < -0.5:
+        return FAIL, f"local orders {shown}: the error grows at the finest pair (not a floor)"
+    if last < floor_fraction * expected_order:
+        return PASS, (f"local orders {shown}: stalls at a floor of about {finest:.2g} (finest local order "
+                      f"{last:.2g} < {floor_fraction:g} x {expected_order:g})")
+    return INCONCLUSIVE, (f"local orders {shown}: still converging, no floor above the finest error {finest:.2g} "
+                          "in this range")
 
 
 @dataclass(frozen=True)
@@ -259,13 +290,15 @@ class RefinementPath:
     hdx_exponent: float | None = None
     hdx_reference: float = 1.0
     resolutions: tuple = ()  # points the sweep adds for this path
+    claim: str | None = None  # the id of its claim in sphverify.claims (else the study's)
 
     @classmethod
     def from_dict(cls, d: dict) -> "RefinementPath":
         law = d.get("hdx_law") or {}
         return cls(name=d["name"], where=tuple(sorted(d.get("where", {}).items())),
                    hdx_coefficient=law.get("coefficient"), hdx_exponent=law.get("exponent"),
-                   hdx_reference=float(law.get("reference", 1.0)), resolutions=tuple(d.get("resolutions", ())))
+                   hdx_reference=float(law.get("reference", 1.0)), resolutions=tuple(d.get("resolutions", ())),
+                   claim=d.get("claim"))
 
     def hdx(self, resolution) -> float:
         """The path's h/dx at ``resolution``, rounded to 4 decimals (it names run files)."""
@@ -358,22 +391,36 @@ def path_points(combined: xr.Dataset, metric: str, against: str, path: Refinemen
 def convergence_table(combined: xr.Dataset, metric: str, against: str = "resolution", fit_range=None,
                       order_tolerance=DEFAULT_ORDER_TOLERANCE, floor_fraction=DEFAULT_FLOOR_FRACTION,
                       min_points=DEFAULT_MIN_POINTS, expected_order=None, min_order=None,
-                      expected_order_source="", paths=None) -> pd.DataFrame:
+                      expected_order_source="", paths=None, study_claim=None) -> pd.DataFrame:
     """One row per refinement path (``paths``, default the study's): ``path``, ``order``,
     ``constant``, the ``against`` values ``used`` in the fit, ``span`` (finest/coarsest used),
     ``local_orders`` (coarse to fine), ``saturated``, ``floor``, ``floor_onset``, whether the range
     was ``detected``, the floor model, ``expected_order``, ``min_order``, ``source``, ``verdict``
     and ``reason`` (module docstring)."""
+    from sphverify.claims import claim as registry_claim
+
     rows = []
     paths = study_paths(combined, against) if paths is None else paths
-    p_min = min_order if min_order is not None else (
-        expected_order - order_tolerance if expected_order is not None else math.nan)
     for path in paths:
         a, v = path_points(combined, metric, against, path)
-        fit = observed_order(spacing(against, a), v, fit_range=fit_range, order_tolerance=order_tolerance,
-                             floor_fraction=floor_fraction, min_points=min_points,
-                             expected_order=expected_order, range_values=a)
-        verdict, reason = fit_verdict(fit, expected_order, min_order, order_tolerance)
+        cid = path.claim or study_claim
+        entry = registry_claim(cid) if cid else None
+        # the claim's numbers are the verdict's; a study without a claim keeps its own
+        p_exp = entry.expected_order if entry is not None and entry.expected_order is not None else expected_order
+        p_min_given = entry.min_order if entry is not None and entry.min_order is not None else min_order
+        p_min = p_min_given if p_min_given is not None else (
+            p_exp - order_tolerance if p_exp is not None else math.nan)
+        kind = entry.kind if entry is not None else "order"
+        fit = observed_order(spacing(against, a), v, fit_range=None if kind == "floor" else fit_range,
+                             order_tolerance=order_tolerance, floor_fraction=floor_fraction, min_points=min_points,
+                             expected_order=p_exp, range_values=a)
+        if kind == "floor":
+            verdict, reason = floor_verdict(fit, p_exp, entry.floor_fraction)
+        elif kind == "diagnostic":
+            verdict, reason = DIAGNOSTIC, f"order {fit.order:.3g}: shown, not judged (a regression study)"
+        else:
+            verdict, reason = fit_verdict(fit, p_exp, p_min_given, order_tolerance,
+                                          max_distance=entry.max_distance if entry is not None else None)
         used = fit.values[fit.used]
         rows.append({
             "path": path.name,
@@ -391,9 +438,11 @@ def convergence_table(combined: xr.Dataset, metric: str, against: str = "resolut
             "detected": fit.detected,
             **dict(zip(("order_floor_model", "constant_floor_model", "floor_model"),
                        fit_power_law_with_floor(fit.x, fit.error))),
-            "expected_order": math.nan if expected_order is None else float(expected_order),
+            "expected_order": math.nan if p_exp is None else float(p_exp),
             "min_order": p_min,
-            "source": expected_order_source,
+            "source": entry.source if entry is not None else expected_order_source,
+            "claim": cid or "",
+            "claim_kind": kind,
             "verdict": verdict,
             "reason": reason,
             "notes": "; ".join(fit.notes),
@@ -424,7 +473,7 @@ def fit_options(settings: dict) -> dict:
                 order_tolerance=s.get("order_tolerance", DEFAULT_ORDER_TOLERANCE),
                 floor_fraction=s.get("floor_fraction", DEFAULT_FLOOR_FRACTION),
                 expected_order=s.get("expected_order"), min_order=s.get("min_order"),
-                expected_order_source=s.get("expected_order_source", ""))
+                expected_order_source=s.get("expected_order_source", ""), study_claim=s.get("claim"))
 
 
 def convergence_from_study(combined: xr.Dataset) -> pd.DataFrame | None:
@@ -614,11 +663,10 @@ def cli_main(argv: list[str]) -> int:
     against = args.against or settings.get("against", "resolution")
     fit_range = args.fit_range or settings.get("asymptotic_range") or settings.get("fit_range")
     same_metric = metric == settings.get("metric")
-    table = convergence_table(combined, metric, against, fit_range=fit_range,
-                              order_tolerance=settings.get("order_tolerance", DEFAULT_ORDER_TOLERANCE),
-                              expected_order=settings.get("expected_order") if same_metric else None,
-                              min_order=settings.get("min_order") if same_metric else None,
-                              expected_order_source=settings.get("expected_order_source", "") if same_metric else "")
+    # the study's own claim on its metric: the same call as the verdict table (sphverify.verdicts)
+    options = fit_options(settings) if same_metric else {}
+    options["fit_range"] = fit_range
+    table = convergence_table(combined, metric, against, **options)
     source = settings.get("expected_order_source") if same_metric else None
     print(f"Observed order of {metric} per refinement path"
           + (f" (expected {settings['expected_order']:g}: {source})" if same_metric and settings.get("expected_order")

@@ -366,12 +366,24 @@ def test_claims_table(quick):
     assert {r.split("|")[1].strip() for r in rows} == {"1", "2", "3", "4", "5", "6"}
     for r in rows:
         assert len(r.replace("\\|", "").split("|")) == 7  # five cells, escaped bars kept inside
-    # verdicts are computed: the quick study refutes some of the lecture's claims (I4 at the
-    # surface, the eta floor) and confirms others
-    assert "FAIL" in table and "PASS" in table and "n/a" not in table
+    # verdicts are computed, and every row names a registry entry with a checkable source
+    from sphverify.claims import CLAIMS, validate
+
+    assert "PASS" in table and "n/a" not in table
     rows = cs.claim_rows(quick)
     assert {r["verdict"] for r in rows} <= {"PASS", "FAIL"}
-    assert all(r["detail"] for r in rows if r["quantity"].startswith("I4 surface") and r["verdict"] == "FAIL")
+    for r in rows:
+        assert r["id"] in CLAIMS and not validate(CLAIMS[r["id"]]), r["id"]
+        assert r["source"] == CLAIMS[r["id"]].source
+    # the restated rows test what their source says (measured on the quick study 2026-12-19:
+    # I4 at the surface order 0 / 0.59, Morris rotation 0.977 of 2 mu pi R^2, MG with div u != 0
+    # 0.974 of int (2 mu D:D + mu (div u)^2), perturbed sym -0.79 / I2 -1.01)
+    by_id = {}
+    for r in rows:
+        by_id.setdefault(r["id"], []).append(r["verdict"])
+    for cid in ("cons.I4-surface", "cons.morris-rotation", "cons.mg-power-divergent", "cons.perturbed",
+                "cons.slab-interior", "cons.viscous-surface-tangential", "cons.eta-floor"):
+        assert by_id[cid] and set(by_id[cid]) == {"PASS"}, (cid, by_id.get(cid))
 
 
 def test_cli_writes_dataset_and_table(quick, tmp_path, monkeypatch, capsys):

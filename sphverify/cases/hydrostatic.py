@@ -52,15 +52,9 @@ class HydrostaticColumn(Case):
     rho0 = 1.0
 
     expectations = (
-        Expectation("pressure_error_l2_interior", 0.0, 0.01, "Antuono's delta-SPH holds the hydrostatic state "
-                    "(interior pressure error below 1 % of rho0 g H)", "lecture; Antuono et al. 2010",
-                    where=(("diffusion", "antuono"),)),
-        Expectation("max_displacement", 0.0, 0.01, "Antuono's delta-SPH keeps the particles in place "
-                    "(largest displacement below 1 % of H)", "lecture; Antuono et al. 2010",
-                    where=(("diffusion", "antuono"),)),
-        Expectation("max_displacement", 1e-3, math.inf, "Molteni-Colagrossi diffusion makes particles near the "
-                    "surface drift (displacement above 0.1 % of H)", "lecture; Antuono et al. 2010",
-                    where=(("diffusion", "molteni-colagrossi"),)),
+        Expectation("hydro.antuono-pressure", "pressure_error_l2_interior", where=(("diffusion", "antuono"),)),
+        Expectation("hydro.antuono-still", "max_displacement", where=(("diffusion", "antuono"),)),
+        Expectation("hydro.mc-drift", "max_displacement", where=(("diffusion", "molteni-colagrossi"),)),
     )
     metric_kinds = {"pressure_error_l2_interior": "error", "pressure_error_l2_surface_layer": "error",
                     "pressure_error_l2_wall_layer": "error", "pressure_error_linf": "error",

@@ -80,19 +80,19 @@ class OscillatingDrop(Case):
     # inviscid runs only (viscous runs have no semi_axis_error: their model is leading-order)
     expected_order = {"semi_axis_error": 1.0}
     metric_kinds = {"semi_axis_error": "error", "semi_axis_error_max": "error", "period_error": "error",
+                    "semi_axis_error_rms": "error",
                     "semi_axis_model_error": "error", "semi_axis_model_error_max": "error",
                     "period_model_error": "error", "energy_decay_ratio": "ratio", "viscous_power_ratio": "ratio"}
-    # the lecture's claims, judged on the finest run of each line (acceptance band 10 %)
+    # claims of sphverify.claims: convergence of each metric's distance from its exact value
+    # along the study's paths (a band at one resolution is a regression guard)
     expectations = (
-        Expectation("viscous_power_ratio", 0.9, 1.1, "MG dissipates the right amount, 2 mu D:D "
-                    "(viscous power / 4 mu A^2 pi a b -> 1)", "lecture", where=(("viscosity", "mg"),)),
-        Expectation("viscous_power_ratio", 0.4, 0.6, "Morris dissipates half of it for u = A (x, -y)", "lecture",
-                    where=(("viscosity", "morris"),)),
-        Expectation("energy_decay_ratio", 0.9, 1.1, "with MG the drop's energy decays at the viscous ellipse "
-                    "model's rate", "viscous ellipse model (leading order in 1/Re)", where=(("viscosity", "mg"),),
-                    min_t_end=5.0),
-        Expectation("period_error", 0.0, 0.01, "inviscid: the period is the ellipse ODE's within 1 %",
-                    "inviscid ellipse ODE", where=(("viscosity", "none"),), min_t_end=5.0),
+        Expectation("drop.mg-power", "viscous_power_ratio", where=(("viscosity", "mg"),)),
+        Expectation("drop.morris-power", "viscous_power_ratio", where=(("viscosity", "morris"),)),
+        Expectation("drop.energy-decay", "energy_decay_ratio", where=(("viscosity", "mg"),), min_t_end=5.0),
+        # the whole-run semi-axis error along the growing-h/dx path (the fixed-h/dx paths stall:
+        # the period claims of studies/oscillating_drop.toml)
+        Expectation("drop.semi-axis", "semi_axis_error_rms", where=(("viscosity", "none"),),
+                    only_paths=("h ~ dx^0.75",)),
     )
     units = scales(length="R", time="1/Omega", density="rho0", rate="Omega")
     metric_attrs = {
@@ -109,7 +109,9 @@ class OscillatingDrop(Case):
         "semi_axis_model_error": ("|a - a_model| relative to R", "1"),
         "semi_axis_model_error_max": ("max over the run of |a - a_model|, relative to R", "1"),
         "viscous_power_ratio": ("time integral of P_v / time integral of 4 mu A^2 pi a b", "1"),
-        "period": ("period from the upward crossings of a = R", "time"),
+        "semi_axis_error_rms": ("RMS over the run of |a - a_exact|, relative to R", "1"),
+        "period": ("mean period from the upward crossings of the run's own a(0)", "time"),
+        "period_error_signed": ("period / ODE period - 1", "1"),
         "period_exact": ("inviscid ellipse ODE period", "time"),
         "period_error": ("|period / ODE period - 1|", "1"),
         "period_model": ("viscous ellipse model period", "time"),
@@ -219,17 +221,21 @@ class OscillatingDrop(Case):
         a = np.asarray(series["semi_axis_a"], dtype=float)
         viscous = self.is_viscous(config)
         out = {}
-        period = upward_crossing_period(times, a, self.radius)
+        # crossings of the run's own a(0) (the model's a(0) = R: the same estimator on both)
+        period = upward_crossing_period(times, a)
         if math.isfinite(period):  # the run covers a period
             out["period"] = period
             if viscous:
-                ref_period = ode.model_period(config.a0, config.omega, self.radius, self.nu(config))
+                # a damped motion has no single period: the model's series through the same estimator
+                ref_period = upward_crossing_period(times, np.asarray(series["semi_axis_a_model"], dtype=float))
                 out.update(period_model=ref_period, period_model_error=abs(period - ref_period) / ref_period)
             else:
                 ref_period = ode.period(config.a0, config.omega, self.radius)
-                out.update(period_exact=ref_period, period_error=abs(period - ref_period) / ref_period)
+                out.update(period_exact=ref_period, period_error=abs(period - ref_period) / ref_period,
+                           period_error_signed=period / ref_period - 1.0)
         if not viscous:
             out["semi_axis_error_max"] = float(np.max(series["semi_axis_error"]))
+            out["semi_axis_error_rms"] = time_rms(times, series["semi_axis_error"])
             return out
         out["semi_axis_model_error_max"] = float(np.max(series["semi_axis_model_error"]))
         pv, pt = np.asarray(series["viscous_power"], dtype=float), np.asarray(series["viscous_power_theory"], dtype=float)
@@ -250,24 +256,42 @@ class OscillatingDrop(Case):
         return out
 
 
-def upward_crossing_period(t, a, level):
-    """Time between the first two upward crossings of ``a = level`` after t = 0 (t = 0 is one:
-    a(0) = R and da/dt = A0 R > 0), located on a cubic spline of the sampled series (error
-    O(dt^4), ~1e-6 of the period at the default 10 outputs per time unit); NaN without a second
-    crossing."""
+def upward_crossing_period(t, a, level=None):
+    """Mean period from the upward crossings of ``a = level`` after t = 0, located on a cubic
+    spline of the sampled series (error O(dt^4): ~1e-7 of the period at 10 outputs per time
+    unit, tests/test_drop_period.py). ``level`` defaults to the run's own first sample a(0):
+    t = 0 is then an upward crossing (da/dt = A0 a > 0) and the K-th later one is at exactly K
+    periods for any periodic motion, whatever the discretised drop's a(0) (a clipped lattice
+    starts with a(0) != R; crossings of a = R would then be shifted by a phase, not timed a
+    period apart). With K crossings found the estimate is t_K / K (NaN without one). The
+    ellipse ODE's period does not depend on R (only on A0 / Omega: the reference's module
+    docstring), so a drop whose area differs from pi R^2 keeps the reference period."""
     from scipy.interpolate import CubicSpline
     from scipy.optimize import brentq
 
     t = np.asarray(t, dtype=float)
-    s = np.asarray(a, dtype=float) - level
+    a = np.asarray(a, dtype=float)
     if len(t) < 4:
         return math.nan
+    level = float(a[0]) if level is None else float(level)
+    s = a - level
     spline = CubicSpline(t, s)
+    last, count = math.nan, 0
     for k in range(1, len(s) - 1):
         if s[k] <= 0 < s[k + 1]:
-            root = t[k] if s[k] == 0 else brentq(spline, t[k], t[k + 1], xtol=1e-14)
-            return float(root)
-    return math.nan
+            last = t[k] if s[k] == 0 else float(brentq(spline, t[k], t[k + 1], xtol=1e-14))
+            count += 1
+    return last / count if count else math.nan
+
+
+def time_rms(t, e) -> float:
+    """``sqrt((1/T) int_0^T e^2 dt)`` by the trapezoidal rule: a norm of an error over the whole
+    run (not one instant, where a phase error can pass through zero)."""
+    t = np.asarray(t, dtype=float)
+    e = np.asarray(e, dtype=float)
+    if len(t) < 2 or t[-1] <= t[0]:
+        return math.nan
+    return float(math.sqrt(np.trapezoid(e * e, t) / (t[-1] - t[0])))
 
 
 # --------------------------------------------------------------------------------------------

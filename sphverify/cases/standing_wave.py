@@ -110,19 +110,13 @@ class StandingWave(Case):
     # own values are ``decay_rate_ivp / decay_rate_mode`` etc., 0.989 at Re 100)
     metric_kinds = {"decay_rate_ratio": "ratio", "decay_rate_elevation_ratio": "ratio", "frequency_ratio": "ratio",
                     "decay_rate_fits_disagreement": "error"}
-    # the lecture's claims, judged on the finest run of each line (acceptance bands: 5 % for a
-    # quantity that tends to its exact value, 'about half' read as [0.4, 0.7])
+    # claims of sphverify.claims: convergence of each metric's distance from its exact value
     expectations = (
-        Expectation("decay_rate_ratio", 0.95, 1.05, "with MG the wave energy decays at the exact linearised rate",
-                    "lecture; exact initial-value solution", where=(("viscosity", "mg"),)),
-        Expectation("decay_rate_elevation_ratio", 0.95, 1.05, "with MG the elevation decays at the exact rate",
-                    "lecture; exact initial-value solution", where=(("viscosity", "mg"),)),
-        Expectation("decay_rate_elevation_ratio", 0.4, 0.7, "Morris dissipates about half the right amount for "
-                    "this potential flow", "lecture", where=(("viscosity", "morris"),)),
-        Expectation("frequency_ratio", 0.97, 1.03, "the frequency tends to the exact one", "exact initial-value "
-                    "solution; band 3 %", where=(("viscosity", "mg"),)),
-        Expectation("decay_rate_fits_disagreement", 0.0, 0.03, "the energy fit and the elevation fit agree within "
-                    "3 %", "two estimators of one rate", where=(("viscosity", "mg"),)),
+        Expectation("wave.mg-decay", "decay_rate_ratio", where=(("viscosity", "mg"),)),
+        Expectation("wave.mg-decay", "decay_rate_elevation_ratio", where=(("viscosity", "mg"),)),
+        Expectation("wave.morris-decay", "decay_rate_elevation_ratio", where=(("viscosity", "morris"),)),
+        Expectation("wave.frequency", "frequency_ratio", where=(("viscosity", "mg"),)),
+        Expectation("wave.fit-agreement", "decay_rate_fits_disagreement", where=(("viscosity", "mg"),)),
     )
     units = scales(length="lambda", time="sqrt(lambda/g)", density="rho0", rate="sqrt(g/lambda)")
     metric_attrs = {

@@ -42,9 +42,8 @@ class TaylorGreen(Case):
     # down to its O(Ma^2) floor (compressibility_error_l1)
     expected_order = {"velocity_error_l1": 2.0, "discretisation_error_l1": 2.0}
     expectations = (
-        Expectation("decay_rate_ratio", 0.95, 1.05, "the fitted decay rate of the maximum speed tends to the "
-                    "exact b = -8 pi^2 / Re", "exact solution; band: 5 % at the finest resolution",
-                    min_t_end=0.5),
+        # the claim (sphverify.claims): |ratio - 1| falls along the study's paths
+        Expectation("tg.decay-rate", "decay_rate_ratio", min_t_end=0.5),
     )
     metric_kinds = {"velocity_error_l1": "error", "pressure_error_l1": "error", "decay_rate_ratio": "ratio",
                     "max_speed_ratio": "ratio", "discretisation_error_l1": "error",

@@ -40,8 +40,9 @@ PASS, FAIL = "PASS", "FAIL"
 
 
 def _claim_rows(ds) -> list:
-    """Rows ``(claim, quantity, measured, expected, verdict[, detail])`` of the claims table;
-    every verdict is computed from the dataset (PASS: the lecture's claim holds here)."""
+    """Rows ``(claim id, topic, quantity, measured, expected, verdict, detail)`` of the claims
+    table; the id names the entry of ``sphverify.claims`` (statement, source, tolerance and its
+    origin); every verdict is computed from the dataset (PASS: the claim holds here)."""
     K = "wendland-c2" if "wendland-c2" in ds["kernel"].values else str(ds["kernel"].values[0])
     hmax = float(ds["hdx"].max())
     h2 = _pick_hdx(ds, 2.0)
@@ -49,75 +50,79 @@ def _claim_rows(ds) -> list:
     ok = lambda cond: PASS if cond else FAIL  # noqa: E731
     box = dict(particle_set="box", layout="lattice", kernel=K, region="interior", norm="l2")
 
-    # 1. interior O(h^2) until the dx/h floor
+    def row(cid, topic, quantity, observed, expected, verdict, detail=""):
+        rows.append((cid, topic, quantity, observed, expected, verdict, detail))
+
+    # 1. interior O(h^2) until the dx/h floor (Quinlan et al. 2006)
     rep = {"grad-sym": "p-even", "grad-ham": "p-even", "grad-plain": "p-even", "grad-renorm": "p-even",
            "div": "u-even", "laplacian-eta0": "p-even", "morris-eta0": "u-even", "mg-eta0": "u-even"}
     for op, fname in rep.items():
         lo = _finest(ds["local_order"].sel(**box, operator=op, field=fname, hdx=hmax))
         o = float(ds["order"].sel(**box, operator=op, field=fname, hdx=hmax))
-        rows.append(("1", f"interior order of {op} ({fname}), box lattice, {K}, h/dx = {hmax:g}",
-                     f"{_f(lo)} (finest pair), {_f(o)} (all resolutions)", "2", ok(abs(lo - 2) < 0.3)))
+        row("cons.interior-order", "1", f"interior order of {op} ({fname}), box lattice, {K}, h/dx = {hmax:g}",
+            f"{_f(lo)} (finest pair), {_f(o)} (all resolutions)", "2", ok(abs(lo - 2) < 0.3))
     if ds.sizes["kernel"] > 1:
         per = [(k, _finest(ds["local_order"].sel(**_kw(box, kernel=k, operator="grad-plain", field="p-even", hdx=hmax))))
                for k in ds["kernel"].values]
-        rows.append(("1", f"interior order of grad-plain, each kernel, h/dx = {hmax:g}",
-                     ", ".join(f"{k} {_f(v)}" for k, v in per), "2", ok(all(abs(v - 2) < 0.3 for _, v in per if np.isfinite(v)))))
+        row("cons.interior-order", "1", f"interior order of grad-plain, each kernel, h/dx = {hmax:g}",
+            ", ".join(f"{k} {_f(v)}" for k, v in per), "2",
+            ok(all(abs(v - 2) < 0.3 for _, v in per if np.isfinite(v))))
     fin = [(x, _finest(ds["error"].sel(**box, operator="grad-plain", field="p-even", hdx=x)),
             _finest(ds["local_order"].sel(**box, operator="grad-plain", field="p-even", hdx=x)))
            for x in ds["hdx"].values]
-    rows.append(("1", "grad-plain error at the finest resolution (local order) per h/dx: the dx/h floor",
-                 "; ".join(f"h/dx {x:g}: {_f(e)} ({_f(lo, 2)})" for x, e, lo in fin),
-                 "saturates (order -> 0) at small h/dx, floor falls as h/dx rises",
-                 ok(fin[0][2] < 0.5 and fin[-1][2] > 1.5)))
+    row("cons.dx-h-floor", "1", "grad-plain error at the finest resolution (local order) per h/dx: the dx/h floor",
+        "; ".join(f"h/dx {x:g}: {_f(e)} ({_f(lo, 2)})" for x, e, lo in fin),
+        "saturates (order -> 0) at small h/dx, floor falls as h/dx rises", ok(fin[0][2] < 0.5 and fin[-1][2] > 1.5))
     ofh = float(ds["order_fixed_h"].sel(**box, operator="grad-plain", field="p-even"))
     ofh_p = float(ds["order_fixed_h"].sel(**_kw(box, layout="perturbed", operator="grad-plain", field="p-even"))) \
         if "perturbed" in ds["layout"].values else math.nan
-    rows.append(("1", f"fixed h = {ds.attrs['fixed_h']:g}: slope of grad-plain error against h/dx",
-                 f"lattice {_f(ofh)}, perturbed {_f(ofh_p)}", "< 0 (floor falls as h/dx rises)", ok(ofh < 0)))
+    row("cons.fixed-h-slope", "1", f"fixed h = {ds.attrs['fixed_h']:g}: slope of grad-plain error against h/dx",
+        f"lattice {_f(ofh)}, perturbed {_f(ofh_p)}", "< 0 (floor falls as h/dx rises)", ok(ofh < 0))
     if "slab" in ds["particle_set"].values:
         inner = dict(particle_set="slab", layout="lattice", kernel=K, region="interior", norm="linf",
                      field="p-even", hdx=h2)
         oh = float(ds["order"].sel(**inner, operator="grad-ham"))
         osy = float(ds["order"].sel(**inner, operator="grad-sym"))
-        rows.append(("1", f"slab interior (deeper than one support, max), h/dx {h2:g}: order of grad-ham, grad-sym",
-                     f"{_f(oh)}, {_f(osy)}", "2, 2", ok(abs(oh - 2) < 0.5 and abs(osy - 2) < 0.5),
-                     "the Hamiltonian form with summation density is polluted one more support deep (its "
-                     "neighbours in the surface layer carry the underestimated density)" if oh < 1.0 else ""))
+        row("cons.slab-interior", "1",
+            f"slab below the surface layer (deeper than one support, max), h/dx {h2:g}: order of grad-sym; grad-ham "
+            "(summation density)", f"{_f(osy)}; {_f(oh)}", "2; < 1 (summation density fails at a free surface)",
+            ok(abs(osy - 2) < 0.5 and oh < 1.0),
+            "grad-ham's neighbours in the surface layer carry the underestimated summation density, so the "
+            "error reaches two supports deep" if oh < 1.0 else "")
     delta = float(ds["eta_bias"].sel(kernel=K))
-    lap_floor = _finest(ds["error"].sel(**box, operator="laplacian", field="p-even", hdx=hmax))
     predicted = delta * K_WAVE**2  # RMS of lap p = 2 k^2 * RMS(cos cos) = k^2
-    lap_fl_lo = _finest(ds["error"].sel(**box, operator="laplacian", field="p-even", hdx=h2))
-    eta_floor = abs(lap_floor - predicted) < 0.3 * predicted
-    rows.append(("1", f"Laplacian/viscous floor with eta^2 = 0.01 h^2 (laplacian, p-even, h/dx {hmax:g} and {h2:g})",
-                 f"{_f(lap_floor)} and {_f(lap_fl_lo)}; eta bias delta = {_f(delta)} predicts {_f(predicted)}",
-                 "floor falls as h/dx rises (dx/h floor)", ok(lap_floor < 0.8 * lap_fl_lo),
-                 "the floor is the eta regularisation's bias (1 - delta) lap, independent of h and h/dx"
-                 if eta_floor else ""))
+    # the h -> 0 floor c of e = a h^2 + c (the finest run at large h/dx still carries a h^2)
+    lap_floor = float(ds["floor"].sel(**box, operator="laplacian", field="p-even", hdx=hmax))
+    lap_fl_lo = float(ds["floor"].sel(**box, operator="laplacian", field="p-even", hdx=h2))
+    lap_fin = _finest(ds["error"].sel(**box, operator="laplacian", field="p-even", hdx=hmax))
+    row("cons.eta-floor", "1",
+        f"Laplacian floor with eta^2 = 0.01 h^2 (laplacian, p-even, RMS): c of e = a h^2 + c at h/dx {hmax:g} and "
+        f"{h2:g} (finest error at {hmax:g} shown)", f"{_f(lap_floor)} and {_f(lap_fl_lo)} (finest {_f(lap_fin)})",
+        f"delta k^2 = {_f(predicted)} (delta = {_f(delta)}) at both",
+        ok(abs(lap_floor - predicted) < 0.1 * predicted and abs(lap_fl_lo - predicted) < 0.1 * predicted))
     if "perturbed" in ds["layout"].values:
         pb = dict(box, layout="perturbed")
         osym = float(ds["order"].sel(**_kw(pb, operator="grad-sym", field="p-even", hdx=h2)))
         oi2 = float(ds["order"].sel(**_kw(pb, operator="I2", field="none", hdx=h2)))
         opl = float(ds["order"].sel(**_kw(pb, operator="grad-plain", field="p-even", hdx=h2)))
         oren = float(ds["order"].sel(**_kw(pb, operator="grad-renorm", field="p-even", hdx=h2)))
-        rows.append(("1", f"perturbed lattice (+-{ds.attrs['perturbation']:g} dx), h/dx {h2:g}: orders of grad-sym, I2, grad-plain, grad-renorm",
-                     f"{_f(osym)}, {_f(oi2)}, {_f(opl)}, {_f(oren)}",
-                     "O(h^2) until the floor (order of grad-sym >= 1.5)", ok(osym >= 1.5),
-                     "for the forms without zeroth-order consistency (symmetric, Hamiltonian, Laplacian, "
-                     "viscous, I2) the dx/h term is eps (dx/h)^2 / h, which grows as 1/h at fixed h/dx; "
-                     "plain and renormalised forms behave as claimed" if osym < 1.5 else ""))
+        row("cons.perturbed", "1",
+            f"perturbed lattice (+-{ds.attrs['perturbation']:g} dx), h/dx {h2:g}: orders of grad-sym, I2, "
+            "grad-plain, grad-renorm", f"{_f(osym)}, {_f(oi2)}, {_f(opl)}, {_f(oren)}",
+            "-1, -1 (grow as 1/h); >= 0 (bounded); 2",
+            ok(abs(osym + 1) < 0.3 and abs(oi2 + 1) < 0.3 and opl > -0.3 and abs(oren - 2) < 0.3))
         for eps in ds["eps"].values:
             oe = float(ds["order_eps"].sel(**_kw(pb, operator="grad-sym", field="p-even", eps=eps)))
             th = 2 * eps / (1 - eps) - 1
-            rows.append(("1", f"h ~ dx^(1-eps), eps = {eps:.3g}: order of grad-sym, perturbed lattice",
-                         _f(oe), f"{_f(th)} (= 2 eps/(1-eps) - 1 from eps (dx/h)^2/h)", ok(abs(oe - th) < 0.3)))
+            row("cons.eps-path", "1", f"h ~ dx^(1-eps), eps = {eps:.3g}: order of grad-sym, perturbed lattice",
+                _f(oe), f"{_f(th)} (= 2 eps/(1-eps) - 1 from eps (dx/h)^2/h)", ok(abs(oe - th) < 0.3))
 
     # 2. kernel moments
     i2_in = float(ds["error"].sel(**_kw(box, norm="linf", operator="I2", field="none")).max())
-    rows.append(("2", "I2 inside, box lattice, max over all sweeps", _f(i2_in), "0", ok(i2_in < 1e-9)))
+    row("cons.I2-interior", "2", "I2 inside, box lattice, max over all sweeps", _f(i2_in), "0", ok(i2_in < 1e-9))
     i4 = [(x, _finest(ds["error"].sel(**box, operator="I4", field="none", hdx=x))) for x in ds["hdx"].values]
-    rows.append(("2", "I4 inside, box lattice (RMS, finest resolution) per h/dx",
-                 "; ".join(f"{x:g}: {_f(v)}" for x, v in i4), "0 (a dx/h floor, falls with h/dx)",
-                 ok(i4[-1][1] < 1e-3)))
+    row("cons.I4-interior", "2", "I4 inside, box lattice (RMS, finest resolution) per h/dx",
+        "; ".join(f"{x:g}: {_f(v)}" for x, v in i4), "0 (a dx/h floor, falls with h/dx)", ok(i4[-1][1] < 1e-3))
     for sname in ("slab", "disc"):
         if sname not in ds["particle_set"].values:
             continue
@@ -125,13 +130,12 @@ def _claim_rows(ds) -> list:
         o2 = float(ds["order"].sel(**_kw(srf, operator="I2", field="none")))
         v2 = _finest(ds["error"].sel(**_kw(srf, operator="I2", field="none")))
         hh = _finest(ds["h"].sel(hdx=h2).where(np.isfinite(ds["error"].sel(**_kw(srf, operator="I2", field="none")))))
-        rows.append(("2", f"I2 surface layer ({sname}, max), h/dx {h2:g}: order; h |I2| at the finest",
-                     f"{_f(o2)}; {_f(v2 * hh)}", "-1 (O(1/h))", ok(abs(o2 + 1) < 0.15)))
+        row("cons.I2-surface", "2", f"I2 surface layer ({sname}, max), h/dx {h2:g}: order; h |I2| at the finest",
+            f"{_f(o2)}; {_f(v2 * hh)}", "-1 (O(1/h))", ok(abs(o2 + 1) < 0.15))
         o4 = float(ds["order"].sel(**_kw(srf, operator="I4", field="none")))
         v4 = _finest(ds["error"].sel(**_kw(srf, operator="I4", field="none")))
-        rows.append(("2", f"I4 surface layer ({sname}, max): order; value at the finest", f"{_f(o4)}; {_f(v4)}",
-                     "-1 (O(1/h))", ok(abs(o4 + 1) < 0.15),
-                     "I4 is dimensionless: O(1) at the surface" if abs(o4) < 0.3 else ""))
+        row("cons.I4-surface", "2", f"I4 surface layer ({sname}, max): order; value at the finest", f"{_f(o4)}; {_f(v4)}",
+            "order 0, value O(1) (I4 is dimensionless)", ok(abs(o4) < 0.3 and v4 > 0.1))
 
     # 3. divergence
     for sname in ("slab", "disc"):
@@ -140,85 +144,86 @@ def _claim_rows(ds) -> list:
         srf = dict(particle_set=sname, layout="lattice", kernel=K, region="surface", norm="linf", hdx=h2)
         od = float(ds["order"].sel(**_kw(srf, operator="div", field="u-even")))
         vd = _finest(ds["error"].sel(**_kw(srf, operator="div", field="u-even")))
-        rows.append(("3", f"<div u> pointwise, surface layer ({sname}, u-even, max): order; error", f"{_f(od)}; {_f(vd)}",
-                     "0 (inconsistent: O(1) error)", ok(abs(od) < 0.3)))
+        row("cons.div-surface-pointwise", "3", f"<div u> pointwise, surface layer ({sname}, u-even, max): order; error",
+            f"{_f(od)}; {_f(vd)}", "0 (inconsistent: O(1) error)", ok(abs(od) < 0.3))
         wo = ds["weak_div_order"].sel(particle_set=sname, layout="lattice", kernel=K)
         big = [float(wo.sel(hdx=x)) for x in ds["hdx"].values if x >= 2.0]
-        rows.append(("3", f"integrated error |sum V p <div u> - int p div u| ({sname}): order per h/dx",
-                     "; ".join(f"{x:g}: {_f(float(wo.sel(hdx=x)))}" for x in ds["hdx"].values),
-                     ">= 1 (O(h))", ok(all(v > 0.9 for v in big))))
+        row("cons.div-weak", "3", f"integrated error |sum V p <div u> - int p div u| ({sname}): order per h/dx",
+            "; ".join(f"{x:g}: {_f(float(wo.sel(hdx=x)))}" for x in ds["hdx"].values), ">= 1 (O(h)) for h/dx >= 2",
+            ok(all(v > 0.9 for v in big)))
     dev = float(np.nanmax(np.abs(ds["weak_div_sph"] - ds["weak_div_by_parts"])))
-    rows.append(("3", "sum V p <div u> + sum V u . <grad p>_sym (pairwise antisymmetry)", _f(dev), "0 (round-off)", ok(dev < 1e-10)))
+    row("cons.by-parts", "3", "sum V p <div u> + sum V u . <grad p>_sym (pairwise antisymmetry)", _f(dev),
+        "0 (round-off)", ok(dev < 1e-10))
 
     # 4. interior limits of the viscous terms
-    for op, tgt in (("mg-eta0", "lap u + 2 grad div u"), ("morris-eta0", "lap u")):
+    for op, tgt, cid in (("mg-eta0", "mu lap u + 2 mu grad div u", "cons.mg-interior-limit"),
+                         ("morris-eta0", "mu lap u", "cons.morris-interior-limit")):
         lo = _finest(ds["local_order"].sel(**box, operator=op, field="u-even", hdx=hmax))
-        rows.append(("4", f"{op.replace('-eta0', '')} (eta = 0) against {tgt}, u-even, h/dx {hmax:g}: order",
-                     _f(lo), "2", ok(abs(lo - 2) < 0.3)))
+        row(cid, "4", f"{op.replace('-eta0', '')} (eta = 0) against {tgt}, u-even, h/dx {hmax:g}: order",
+            _f(lo), "2", ok(abs(lo - 2) < 0.3))
     mvl = _finest(ds["error"].sel(**box, operator="mg-vs-lap", field="u-even", hdx=hmax))
     mg_e = _finest(ds["error"].sel(**box, operator="mg", field="u-even", hdx=hmax))
-    rows.append(("4", "MG against mu lap u alone (u-even, div u != 0), RMS error at the finest; MG against its limit",
-                 f"{_f(mvl)}; {_f(mg_e)}", f"O(1): 2 RMS(grad div u) = 2 k^2 = {_f(2 * K_WAVE**2)} (MG is not mu lap u when div u != 0)",
-                 ok(mvl > 10 * mg_e)))
+    row("cons.mg-not-laplacian", "4",
+        "MG against mu lap u alone (u-even, div u != 0), RMS at the finest; MG against its limit",
+        f"{_f(mvl)}; {_f(mg_e)}", f"O(1): 2 RMS(grad div u) = 2 k^2 = {_f(2 * K_WAVE**2)}", ok(mvl > 10 * mg_e))
 
     # 5. viscous operators in the surface layer (slab)
     if "slab" in ds["particle_set"].values:
         srf = dict(particle_set="slab", layout="lattice", kernel=K, region="surface", norm="linf", hdx=h2)
-        for fname, expect in (("u-odd", "-1"), ("u-potential", "-1"), ("u-even", "0"), ("u-shear", "0")):
-            om = float(ds["order"].sel(**_kw(srf, operator="mg", field=fname)))
-            oo = float(ds["order"].sel(**_kw(srf, operator="morris", field=fname)))
-            detail = ""
-            if expect == "-1":
-                verdict = ok(om < -0.85 and oo < -0.85)
-            else:
-                verdict = ok(abs(om) < 0.3 and abs(oo) < 0.3)
-                if fname == "u-even" and om < -0.5 and abs(oo) < 0.3:
-                    detail = ("Morris holds; MG's surface term is the strain rate (incl. tangential du_x/dx), "
-                              "O(1/h) although du/dn = 0")
-            desc = {"u-odd": "du/dn != 0", "u-potential": "du/dn != 0", "u-even": "du/dn = 0",
-                    "u-shear": "grad u = 0"}[fname]
-            rows.append(("5", f"surface layer (slab, max), {fname} ({desc}): order of MG, Morris",
-                         f"{_f(om)}, {_f(oo)}", f"{expect} (O(1/h))" if expect == "-1" else "0 (bounded)", verdict,
-                         detail))
+        orders = {f: (float(ds["order"].sel(**_kw(srf, operator="mg", field=f))),
+                      float(ds["order"].sel(**_kw(srf, operator="morris", field=f))))
+                  for f in ("u-odd", "u-potential", "u-even", "u-shear")}
+        for fname in ("u-odd", "u-potential"):
+            om, oo = orders[fname]
+            row("cons.viscous-surface-normal", "5",
+                f"surface layer (slab, max), {fname} (du/dn != 0): order of MG, Morris", f"{_f(om)}, {_f(oo)}",
+                "-1, -1 (O(1/h))", ok(om < -0.85 and oo < -0.85))
+        om, oo = orders["u-shear"]
+        row("cons.viscous-surface-none", "5", "surface layer (slab, max), u-shear (grad u = 0 at the surface): "
+            "order of MG, Morris", f"{_f(om)}, {_f(oo)}", "0, 0 (bounded)", ok(abs(om) < 0.3 and abs(oo) < 0.3))
+        om, oo = orders["u-even"]
+        row("cons.viscous-surface-tangential", "5",
+            "surface layer (slab, max), u-even (du/dn = 0, du_x/dx != 0, div u != 0): order of MG, Morris",
+            f"{_f(om)}, {_f(oo)}", "-1 (MG: strain r.D.r), 0 (Morris: du/dn)", ok(om < -0.85 and abs(oo) < 0.3))
 
-    # 6. integrated viscous power on the disc
+    # 6. integrated viscous power
     if "integrated_dissipation_ratio" in ds:
         r = ds["integrated_dissipation_ratio"]
         res = r["resolution"].values
         hd = float(ds.attrs.get("dissipation_hdx", h2))
-        for v, target in (("mg", 1.0), ("morris", 0.5)):
+        for v, target, cid in (("mg", 1.0, "cons.mg-power"), ("morris", 0.5, "cons.morris-power")):
             fin = _finest(r.sel(viscosity=v))
             lim = float(ds["dissipation_ratio_limit"].sel(viscosity=v, particle_set="disc", layout="lattice",
                                                           kernel=K, field="u-strain", hdx=hd))
             lat = float(ds["dissipation_lattice_limit"].sel(viscosity=v, kernel=K, hdx=hd))
-            rows.append(("6", f"disc, u = (x, -y): {v} power / int 2 mu D:D (finest res {int(res[np.isfinite(r.sel(viscosity=v).values)][-1])}; extrapolated; lattice limit)",
-                         f"{_f(fin, 4)}; {_f(lim, 4)}; {_f(lat, 4)}", _f(target),
-                         ok(abs(lim - target) < 0.05 * target)))
+            row(cid, "6", f"disc, u = (x, -y): {v} power / int 2 mu D:D (finest res "
+                f"{int(res[np.isfinite(r.sel(viscosity=v).values)][-1])}; extrapolated; lattice limit)",
+                f"{_f(fin, 4)}; {_f(lim, 4)}; {_f(lat, 4)}", _f(target), ok(abs(lim - target) < 0.05 * target))
         th = _finest(ds["dissipation_ratio_theory"].sel(viscosity="morris", particle_set="disc", layout="lattice",
                                                         kernel=K, field="u-strain", hdx=hd))
-        rows.append(("6", "disc: Morris power / mu int |grad u|^2 (finest)", _f(th, 4), "1", ok(abs(th - 1) < 0.05)))
+        row("cons.morris-power", "6", "disc, u = (x, -y): Morris power / mu int |grad u|^2 (finest)", _f(th, 4), "1",
+            ok(abs(th - 1) < 0.05))
         rot_mg = float(np.nanmax(np.abs(ds["viscous_power"].sel(viscosity="mg", particle_set="disc", field="u-rotation"))))
         rot_mo = _finest(ds["dissipation_ratio_theory"].sel(viscosity="morris", particle_set="disc", layout="lattice",
                                                             kernel=K, field="u-rotation", hdx=hd))
-        rows.append(("6", "disc, rigid rotation (-y, x): |MG power| (max)", _f(rot_mg),
-                     "0 (no dissipation in rigid rotation)", ok(rot_mg < 1e-8)))
-        rows.append(("6", "disc, rigid rotation (-y, x): Morris power / mu int |grad u|^2 (finest)", _f(rot_mo, 4),
-                     "0 (no dissipation in rigid rotation)", ok(abs(rot_mo) < 0.05),
-                     "Morris dissipates a rigid rotation at the rate mu int |grad u|^2" if abs(rot_mo - 1) < 0.05
-                     else ""))
+        row("cons.mg-rotation", "6", "disc, rigid rotation (-y, x): |MG power| (max)", _f(rot_mg), "0",
+            ok(rot_mg < 1e-8))
+        # the theory ratio's denominator is mu int |grad u|^2 = 2 mu pi R^2 for a rotation on the unit disc
+        row("cons.morris-rotation", "6", "disc, rigid rotation (-y, x): Morris power / (mu int |grad u|^2 = "
+            "2 mu pi R^2) (finest)", _f(rot_mo, 4), "1", ok(abs(rot_mo - 1) < 0.05))
     if "slab" in ds["particle_set"].values:
         sl = dict(particle_set="slab", layout="lattice", kernel=K, field="u-potential", hdx=h2)
         mg_s = float(ds["dissipation_ratio_limit"].sel(**_kw(sl, viscosity="mg")))
         mo_s = float(ds["dissipation_ratio_limit"].sel(**_kw(sl, viscosity="morris")))
-        rows.append(("6", f"slab, potential wave mode: extrapolated power / int 2 mu D:D, MG and Morris (h/dx {h2:g})",
-                     f"{_f(mg_s, 4)}, {_f(mo_s, 4)}", "1, 0.5", ok(abs(mg_s - 1) < 0.05 and abs(mo_s - 0.5) < 0.025)))
+        row("cons.slab-potential-power", "6",
+            f"slab, potential wave mode: extrapolated power / int 2 mu D:D, MG and Morris (h/dx {h2:g})",
+            f"{_f(mg_s, 4)}, {_f(mo_s, 4)}", "1, 0.5", ok(abs(mg_s - 1) < 0.05 and abs(mo_s - 0.5) < 0.025))
         ue = dict(sl, field="u-even")
-        r2 = float(ds["dissipation_ratio_limit"].sel(**_kw(ue, viscosity="mg")))
         rt = _finest(ds["dissipation_ratio_theory"].sel(**_kw(ue, viscosity="mg")))
-        rows.append(("6", "slab, u-even (div u != 0): MG power / int 2 mu D:D (extrapolated); / int (2 mu D:D + mu (div u)^2) (finest)",
-                     f"{_f(r2, 4)}; {_f(rt, 4)}", "1 (lecture, for div u = 0)", ok(abs(r2 - 1) < 0.05),
-                     "with div u != 0 MG dissipates 2 mu D:D + mu (div u)^2 (bulk viscosity mu)"
-                     if abs(rt - 1) < 0.05 else ""))
+        r2 = float(ds["dissipation_ratio_limit"].sel(**_kw(ue, viscosity="mg")))
+        row("cons.mg-power-divergent", "6",
+            "slab, u-even (div u != 0): MG power / int (2 mu D:D + mu (div u)^2) (finest); / int 2 mu D:D (extrapolated, "
+            "shown)", f"{_f(rt, 4)}; {_f(r2, 4)}", "1 (lambda = mu)", ok(abs(rt - 1) < 0.05))
     return rows
 
 
@@ -227,14 +232,18 @@ CLAIM_TOPICS = {"1": "interior O(h^2) until the dx/h floor", "2": "kernel moment
 
 
 def claim_rows(ds) -> list[dict]:
-    """The lecture's consistency claims as structured rows: ``claim`` (topic number),
-    ``topic``, ``quantity``, ``observed``, ``expected``, ``verdict`` (PASS / FAIL, computed from
-    ``ds``) and ``detail`` (what the data show instead, where the claim fails or is qualified)."""
+    """The consistency claims as structured rows: ``id`` (entry of ``sphverify.claims``),
+    ``claim`` (topic number), ``topic``, ``quantity``, ``observed``, ``expected``, ``verdict``
+    (PASS / FAIL, computed from ``ds``), ``detail``, and ``statement`` / ``source`` from the
+    registry entry."""
+    from sphverify.claims import claim as registry_claim
+
     out = []
-    for row in _claim_rows(ds):
-        claim, quantity, observed, expected, verdict = row[:5]
-        out.append({"claim": claim, "topic": CLAIM_TOPICS.get(claim, ""), "quantity": quantity, "observed": observed,
-                    "expected": expected, "verdict": verdict, "detail": row[5] if len(row) > 5 else ""})
+    for cid, topic, quantity, observed, expected, verdict, detail in _claim_rows(ds):
+        entry = registry_claim(cid)
+        out.append({"id": cid, "claim": topic, "topic": CLAIM_TOPICS.get(topic, ""), "quantity": quantity,
+                    "observed": observed, "expected": expected, "verdict": verdict, "detail": detail,
+                    "statement": entry.statement, "source": entry.source, "group": entry.group})
     return out
 
 

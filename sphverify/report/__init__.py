@@ -200,12 +200,14 @@ def build_report(reports_dir="reports", thresholds=DEFAULT_THRESHOLDS, out_html=
         finally:
             pdf.close()
 
-    from sphverify.verdicts import verdict_counts
+    from sphverify.claims import GROUP_TITLES
+    from sphverify.verdicts import group_counts
 
-    counts = verdict_counts(verdicts)
+    counts = group_counts(verdicts)
+    summary = "; ".join(f"{GROUP_TITLES[g]} {c['PASS']} PASS, {c['FAIL']} FAIL, {c['INCONCLUSIVE']} INCONCLUSIVE"
+                        for g, c in counts.items())
     header = (f"<header><h1>{html.escape(title)}</h1>"
-              + f"<p class=\"summary\">{len(verdicts)} claims: {counts['PASS']} PASS, {counts['FAIL']} FAIL, "
-              + f"{counts['INCONCLUSIVE']} INCONCLUSIVE &middot; generated {html.escape(now)} &middot; PDF version: "
+              + f"<p class=\"summary\">{html.escape(summary)} &middot; generated {html.escape(now)} &middot; PDF version: "
               + f"{html.escape(os.path.relpath(pdf_path, html_path.parent))}</p></header>")
     atomic_write(html_path, w.html_document(header).encode("utf-8"))
     return html_path, pdf_path

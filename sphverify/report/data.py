@@ -186,11 +186,10 @@ def fit_settings(study: StudyData, metric: str) -> dict:
     from sphverify.convergence import fit_options
 
     if metric == study.settings.get("metric"):
-        out = fit_options(study.settings)
-    else:
-        out = {}
-    out["expected_order"] = expected_order(study, metric)
-    return out
+        # the study's claim, exactly as the verdict table reads it (one verdict per claim)
+        return fit_options(study.settings)
+    # another metric: its fit is shown, its verdict is the case expectation's row (if any)
+    return {"expected_order": None}
 
 
 def against_axis(study: StudyData) -> str | None:

@@ -85,7 +85,8 @@ def convergence_figure(study: StudyData, c: xr.Dataset, metrics: list, against: 
             text = path.name
             if row is not None and math.isfinite(row["order"]):
                 text += f": p = {row['order']:.2f}"
-                text += f" ({row['verdict']})"
+                if row.get("claim"):  # a verdict only where the fit is a claim (page 1's row)
+                    text += f" ({row['verdict']})"
                 xs = np.sort(x[ok & used])
                 if xs.size >= 2:
                     ax.plot(xs, row["constant"] * xs ** row["order"], "--", color=color, lw=1.0)

@@ -69,10 +69,13 @@ def convergence_tables(tables, against) -> Table:
     rows, status = [], []
     for metric, t in tables:
         for _, row in t.iterrows():
+            # a verdict only where the fit is a claim (the same row as page 1); other fits are diagnostics
+            claimed = bool(row.get("claim"))
             rows.append([metric, row["path"], row["order"], row["n_used"], row["used"], row["span"],
                          row["local_orders"], row["floor"] if row["saturated"] else "-", row["expected_order"],
-                         row["verdict"], row["reason"]])
-            status.append({"PASS": "pass", "FAIL": "fail"}.get(row["verdict"], "warn"))
+                         f"{row['verdict']} ({row['claim']})" if claimed else "diagnostic",
+                         row["reason"] if claimed else "no claim on this metric's order: shown, not judged"])
+            status.append({"PASS": "pass", "FAIL": "fail"}.get(row["verdict"], "warn") if claimed else "")
     return Table(["metric", "path", "order", "points", f"{against} used", "span", "local orders (coarse to fine)",
                   "floor", "expected", "verdict", "reason"], rows, title="Fitted orders and verdicts",
                  row_status=status,
@@ -186,10 +189,11 @@ def threshold_rows(thresholds, study_dirs):
         if t.index not in matched:
             bound = " ".join(f"{k} {v:.4g}" for k, v in (("min", t.min), ("max", t.max)) if v is not None)
             metric = t.metric if t.statistic == "final" else f"order({t.metric} vs {t.against})"
-            rows.append({"threshold": t.index, "origin": t.origin, "metric": metric,
+            rows.append({"threshold": t.index, "origin": t.origin, "claim": t.claim, "metric": metric,
                          "where": ", ".join(f"{k}={v}" for k, v in t.where.items()) or "*", "run": "-",
                          "value": math.nan, "bound": bound, "margin": math.nan, "result": "NO MATCH",
-                         "detail": "no run of any study under reports/studies matches", "study": "-"})
+                         "detail": "not run here: no run of any study under reports/studies matches",
+                         "study": "-"})
     rows.sort(key=lambda r: (r["threshold"], r["study"], r["run"]))
     for r in rows:
         t = by_index[r["threshold"]]
@@ -235,21 +239,51 @@ def thresholds_section(w: ReportWriter, by_file: dict, errors: dict):
 
 
 def verdict_section(w: ReportWriter, rows):
-    """The verdict table (sphverify.verdicts): the report's first page."""
-    from sphverify.verdicts import COLUMNS, verdict_counts
+    """The verdict table (sphverify.verdicts): the report's first page, grouped by claim (lecture
+    claims, toolkit expectations, regression guards) with counts per group, each row's source,
+    the regression guards of a claim listed under it, and one line per FAIL of what the source
+    says beside what was measured."""
+    from sphverify.claims import GROUP_TITLES, GROUPS
+    from sphverify.verdicts import NOT_RUN, fail_line, group_counts
 
     w.heading("Verdicts", 1)
-    counts = verdict_counts(rows)
-    w.paragraph(f"{len(rows)} claims: {counts['PASS']} PASS, {counts['FAIL']} FAIL, {counts['INCONCLUSIVE']} "
-                "INCONCLUSIVE. Every row is computed from the datasets of this reports folder (the study "
-                "convergence paths, the case expectations, the theory/order thresholds and the consistency "
-                "study); FAIL and INCONCLUSIVE are honest outcomes, not errors.")
+    counts = group_counts(rows)
+
+    def count_text(c):
+        text = f"{c['PASS']} PASS, {c['FAIL']} FAIL, {c['INCONCLUSIVE']} INCONCLUSIVE"
+        return text + (f" ({c[NOT_RUN]} not run here, not counted)" if c[NOT_RUN] else "")
+
+    w.paragraph("; ".join(f"{GROUP_TITLES[g]}: {count_text(counts[g])}" for g in GROUPS) + ".")
+    w.paragraph("Every row is computed from the datasets of this reports folder and names its claim in the "
+                "registry (sphverify.claims; derivations in docs/claims.md): statement, source, tolerance and its "
+                "origin. Lecture claims quote a slide (or the paper a slide cites); toolkit expectations come "
+                "from other literature, exact solutions or this toolkit's own derivations; regression guards "
+                "(a band at one resolution, CI thresholds) guard against change and verify nothing. FAIL and "
+                "INCONCLUSIVE are honest outcomes, not errors.")
     if not rows:
         w.note("no study, thresholds or consistency dataset found: nothing to judge.")
         return
-    w.table(Table(COLUMNS, [r.as_list() for r in rows], title="Claim, expected, observed, verdict, source",
-                  row_status=[{"PASS": "pass", "FAIL": "fail"}.get(r.verdict, "warn") for r in rows],
-                  max_chars_pdf=80))
+    status = {"PASS": "pass", "FAIL": "fail"}
+    for g in GROUPS:
+        group_rows = [r for r in rows if r.group == g]
+        if not group_rows:
+            continue
+        w.heading(f"{GROUP_TITLES[g]}: {count_text(counts[g])}", 2)
+        table_rows, row_status = [], []
+        for r in group_rows:
+            table_rows.append([r.claim_id, r.claim, r.expected, r.observed, r.verdict, r.source])
+            row_status.append(status.get(r.verdict, "warn"))
+            for guard in r.guard_rows:  # listed under the claim, counted in the regression group
+                table_rows.append(["  guard", guard.claim, guard.expected, guard.observed, guard.verdict,
+                                   "regression guard (counted under Regression guards)"])
+                row_status.append(status.get(guard.verdict, "warn") if guard.verdict != NOT_RUN else "")
+        w.table(Table(["claim id", "claim", "expected", "observed", "verdict", "source"], table_rows,
+                      title=GROUP_TITLES[g], row_status=row_status, max_chars_pdf=60))
+        fails = [r for r in group_rows if r.verdict == "FAIL"]
+        if fails:
+            w.paragraph("FAIL, what the source says beside what was measured:")
+            for r in fails:
+                w.paragraph(f"{r.claim_id}: {fail_line(r)}")
 
 
 def dataset_summary(ds: xr.Dataset, title: str) -> Table:

@@ -29,10 +29,10 @@ STUDY_KEYS = ("case", "name", "description", "output", "fixed", "sweep", "combin
 
 
 CONVERGENCE_KEYS = ("metric", "against", "fit_range", "asymptotic_range", "order_tolerance", "floor_fraction",
-                    "expected_order", "expected_order_source", "min_order", "path")
+                    "expected_order", "expected_order_source", "min_order", "path", "claim")
 
 
-PATH_KEYS = ("name", "where", "hdx_law", "resolutions")
+PATH_KEYS = ("name", "where", "hdx_law", "resolutions", "claim")  # claim: an id of sphverify.claims
 
 
 HDX_LAW_KEYS = ("coefficient", "exponent", "reference")
@@ -235,6 +235,8 @@ def _path_tables(table, case, source) -> list[dict]:
         if not isinstance(w, dict):
             raise ConfigError(f"{where}: where: expected a table, e.g. where = {{ hdx = 2.0 }}")
         path = {"name": name, "where": {k: check_option_value(case, k, v, f"{where}: where") for k, v in w.items()}}
+        if "claim" in e:
+            path["claim"] = _claim_id(e["claim"], where)
         if "hdx_law" in e:
             law = e["hdx_law"]
             if not isinstance(law, dict) or set(law) - set(HDX_LAW_KEYS) or not {"coefficient", "exponent"} <= set(law):
@@ -291,6 +293,8 @@ def _convergence_table(table, axes, source, paths=(), fixed=None) -> dict | None
             if (not isinstance(fr, list) or len(fr) != 2 or not all(_is_number(v) for v in fr) or not fr[0] < fr[1]):
                 raise ConfigError(f"{where}: {key}: expected [lo, hi] with lo < hi, got {fr!r}")
             out["asymptotic_range"] = [float(fr[0]), float(fr[1])]
+    if "claim" in table:
+        out["claim"] = _claim_id(table["claim"], where)
     if "expected_order_source" in table:
         if not isinstance(table["expected_order_source"], str):
             raise ConfigError(f"{where}: expected_order_source: expected a string (the theory and its reference)")
@@ -311,6 +315,16 @@ def _convergence_table(table, axes, source, paths=(), fixed=None) -> dict | None
                 raise ConfigError(f"{where}: {key}: expected a number in ({lo:g}, {hi:g}), got {v!r}")
             out[key] = float(v)
     return out
+
+
+def _claim_id(value, where) -> str:
+    """A claim id of the registry (``sphverify.claims``), else a ConfigError naming the known ones."""
+    from sphverify.claims import CLAIMS
+
+    if not isinstance(value, str) or value not in CLAIMS:
+        raise ConfigError(f"{where}: claim: {value!r} is not a claim of sphverify.claims; known: "
+                          + ", ".join(sorted(CLAIMS)))
+    return value
 
 
 def _is_number(v) -> bool:
