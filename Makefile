@@ -12,8 +12,9 @@ export SPHVERIFY_CACHE_DIR ?= $(CURDIR)/.cache/generated
 # default studies (studies/NAME.toml -> reports/studies/NAME/combined.nc)
 STUDIES     := taylor_green_quick taylor_green taylor_green_path_quick oscillating_drop oscillating_drop_viscous \
                hydrostatic standing_wave
-# production-resolution studies of `make verify` (also in the report when present)
-VERIFY_STUDIES := taylor_green_path
+# production-resolution studies of `make verify` (also in the report when present); drop_thesis:
+# the free-surface thesis on the drop at t = 10, res 8-32 (about 10 min on one core)
+VERIFY_STUDIES := taylor_green_path drop_thesis
 STUDY_DATA  := $(STUDIES:%=reports/studies/%/combined.nc)
 CONSISTENCY := reports/consistency/consistency.nc
 

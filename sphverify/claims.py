@@ -248,9 +248,11 @@ _CLAIMS = [
           "along h/dx = 1.5 (res/8)^0.25 (h ~ dx^0.75, dx/h -> 0) the period error converges",
           _lec("SPH: From the Discrete Level to Continuum", "N -> infinity, W_ij -> delta_ij") +
           f"; integrated quantities at a free surface O(h): {CAL2009}",
-          "observed order of |period / ODE period - 1| against dx",
-          "0.75 (O(h) with h ~ dx^0.75)", ORDER_TOLERANCE_NOTE, "order tolerance",
-          expected_order=0.75, kind="order", max_distance=2e-3),
+          "observed order of |period / ODE period - 1| against dx over the whole path",
+          "0.75 (O(h) with h ~ dx^0.75)",
+          ORDER_TOLERANCE_NOTE + "; below ~1e-3 the period carries a Mach-dependent part (measured: Ma 0.1 -> "
+          "0.05 shifts it by -7e-4 at h/dx 2, res 24, and -1.2e-3 on the path at res 16), so finer points "
+          "resolve no order at Ma 0.1", "order tolerance", expected_order=0.75, kind="order"),
     Claim("drop.semi-axis", LECTURE,
           "the semi-axis error (RMS over the run against the ellipse ODE) converges along the study's paths",
           f"integrated quantities at a free surface O(h): {CAL2009} (cited by the lecture, slide 'Smoothed "

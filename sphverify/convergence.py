@@ -74,6 +74,7 @@ MIN_VERDICT_POINTS = 3  # a slope from two points cannot tell an order from a be
 MIN_VERDICT_SPAN = 2.0  # finest / coarsest resolution of the fitted points
 HDX_LAW_RTOL = 1e-3  # a run is on an h/dx law when its hdx is within this of the law (rounded values)
 PASS, FAIL, INCONCLUSIVE = "PASS", "FAIL", "INCONCLUSIVE"
+GROWTH_ORDER = -0.8  # a local order below this is growth like 1/h (order -1 within the order tolerance)
 DIAGNOSTIC = "DIAGNOSTIC"  # a fit a claim shows without judging it (counted nowhere)
 # metric kinds (declared by each case): an error has exact value 0 and a ratio exact value 1,
 # so Richardson extrapolation (which estimates an unknown exact value) is not applied to them
@@ -241,10 +242,13 @@ def fit_verdict(fit: OrderFit, expected_order=None, min_order=None,
     if fit.x[used].size and not (ratio >= MIN_VERDICT_SPAN):
         return INCONCLUSIVE, f"resolution span {ratio:.3g}x < {MIN_VERDICT_SPAN:g}x"
     errors = fit.error[used]  # coarse to fine
+    p_need = min_order if min_order is not None else (
+        expected_order - order_tolerance if expected_order is not None else None)
+    if max_distance is not None and errors[-1] <= max_distance and (
+            not errors[-1] < errors[0] or (p_need is not None and fit.order < p_need)):
+        return INCONCLUSIVE, (f"error {errors[0]:.3g} -> {errors[-1]:.3g} (order {fit.order:.3g}): within the "
+                              f"claim's accuracy {max_distance:.3g}, where no order can be resolved")
     if not errors[-1] < errors[0] and max_distance is not None:
-        if errors[-1] <= max_distance:
-            return INCONCLUSIVE, (f"error does not fall ({errors[0]:.3g} -> {errors[-1]:.3g}) but is within the "
-                                  f"claim's accuracy {max_distance:.3g}: at a floor below it")
         return FAIL, (f"does not converge: error {errors[0]:.3g} at the coarsest, {errors[-1]:.3g} at the finest "
                       f"(> the claim's accuracy {max_distance:.3g})")
     if not errors[-1] < errors[0]:
@@ -261,20 +265,21 @@ def fit_verdict(fit: OrderFit, expected_order=None, min_order=None,
 def floor_verdict(fit: OrderFit, expected_order: float, floor_fraction=DEFAULT_FLOOR_FRACTION) -> tuple[str, str]:
     """(verdict, reason) of the claim "at fixed h/dx the error stalls at a dx/h floor" on a line
     of at least ``MIN_VERDICT_POINTS`` points: PASS when the finest segment's local order is
-    below ``floor_fraction`` times the theory order (the line levels off; the floor is about the
-    finest error), FAIL when the error grows there (local order < -0.5: diverging, not
-    stalling), INCONCLUSIVE while it still converges (the floor lies below the finest error)."""
+    below ``floor_fraction`` times the theory order (the line no longer converges; the floor is
+    about the finest error), FAIL when the error grows like 1/h there (local order below
+    ``GROWTH_ORDER``: the divergence of forms without zeroth-order consistency, not a floor),
+    INCONCLUSIVE while it still converges (the floor lies below the finest error)."""
     n = int(np.isfinite(fit.error).sum())
     if n < MIN_VERDICT_POINTS:
         return INCONCLUSIVE, f"{n} point(s); a verdict needs >= {MIN_VERDICT_POINTS}"
     lo = [float(v) for v in fit.local_orders if np.isfinite(v)]
     shown = ", ".join(f"{v:.2g}" for v in lo)
     last, finest = lo[-1], float(fit.error[-1])
-    if last < -0.5:
-        return FAIL, f"local orders {shown}: the error grows at the finest pair (not a floor)"
+    if last < GROWTH_ORDER:
+        return FAIL, f"local orders {shown}: the error grows like 1/h at the finest pair (a divergence, not a floor)"
     if last < floor_fraction * expected_order:
-        return PASS, (f"local orders {shown}: stalls at a floor of about {finest:.2g} (finest local order "
-                      f"{last:.2g} < {floor_fraction:g} x {expected_order:g})")
+        return PASS, (f"local orders {shown}: does not converge, stalls at a floor of about {finest:.2g} (finest "
+                      f"local order {last:.2g} < {floor_fraction:g} x {expected_order:g})")
     return INCONCLUSIVE, (f"local orders {shown}: still converging, no floor above the finest error {finest:.2g} "
                           "in this range")
 

@@ -107,7 +107,9 @@ def convergence_rows(combined, study_name: str, folder: Path) -> list[VerdictRow
         rows.append(VerdictRow(
             claim=f"{case}: {statement} [{r['metric']}, path {r['path']}: {r['path_definition']}]",
             expected=expected,
-            observed=f"order {_g(r['order'])} over resolutions {used}; {r['reason']}",
+            observed=(f"order {_g(r['order'])} over resolutions {used}"
+                      + (f" (local orders {', '.join(_g(v, 2) for v in r['local_orders'])})" if kind != "floor" and
+                         len(r["local_orders"]) > 1 else "") + f"; {r['reason']}"),
             verdict=r["verdict"], source=entry.source if entry is not None else (r.get("source") or ""),
             claim_id=cid, group=entry.group if entry is not None else "",
             where=f"study {study_name} ({folder / 'combined.nc'})",
@@ -258,7 +260,8 @@ def threshold_verdict_rows(rows: list[dict], path) -> list[VerdictRow]:
         if verdict == NOT_RUN:
             observed = "not run here: no run of this folder matches"
         out.append(VerdictRow(
-            claim=f"{r['case']}: {r['metric']} [{r['where']}] (threshold #{r['threshold']}, origin {r['origin']})",
+            claim=f"{r['case']}: {r['metric']} [{r['where']}] (threshold #{r['threshold']}, origin {r['origin']}"
+                  + (f"; {r.get('study', '-')} run {r['run']})" if r["run"] != "-" else ")"),
             expected=f"{r['bound']}" + (f"; {r['note']}" if r.get("note") else ""),
             observed=observed, verdict=verdict,
             source=(entry.source if entry is not None else "") + f"; sphverify check --thresholds {Path(str(path)).name}",

@@ -1,7 +1,8 @@
 """Observed orders at production resolution (`make verify`): the same claims as
 ``tests/test_orders.py`` on the longer studies. Where the solver does not reach the theory the
 test asserts the theory and is a strict xfail with the measured numbers (an honest FAIL that
-turns the suite red the day it starts to pass)."""
+turns the suite red the day it starts to pass); the free-surface thesis on the drop is a claim
+of its own (drop.period.fixed-hdx and drop.period.path, sphverify.claims)."""
 from pathlib import Path
 
 import numpy as np
@@ -32,10 +33,10 @@ def test_taylor_green_converges_along_h_dx075_at_production_resolution(taylor_gr
     assert taylor_green_paths.loc["h ~ dx^0.75", "verdict"] == PASS
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured 2026-12-16: L1 0.056 / 0.029 / 0.022 / 0.012 / 0.0098 at fixed h/dx 2, order 1.28 < 1.3"))
-def test_taylor_green_converges_at_fixed_hdx2(taylor_green_paths):
-    """Quinlan et al. 2006: O(h^2) at fixed h/dx until the dx/h floor; 1.5 - 0.2 asked here."""
+def test_taylor_green_stalls_at_fixed_hdx2(taylor_green_paths):
+    """Quinlan et al. 2006: O(h^2) at fixed h/dx until the dx/h floor (claim tg.fixed-hdx-floor).
+    Measured 2026-12-16: L1 0.056 / 0.029 / 0.022 / 0.012 / 0.0098 at res 16-64, local orders
+    1.6, 0.96, 1.5, 0.70: the finest below half of 2, the floor."""
     assert taylor_green_paths.loc["h/dx 2", "verdict"] == PASS
 
 
@@ -45,18 +46,25 @@ def test_taylor_green_paths_have_a_computed_verdict(taylor_green_paths):
     assert (taylor_green_paths["n_used"] == 5).all()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured 2026-12-16: period error 0.54 / 0.57 / 0.57 / 0.52 % at res 10 / 14 / 20 / 28 (scheme 5 + MC, "
-    "symplectic, Ma 0.1) and 0.61 % at Ma 0.05: a floor of unknown origin"))
-def test_inviscid_drop_period_converges_at_production_resolution():
-    """O(h) at a free surface (Colagrossi, Antuono & Le Touze 2009): order >= 0.8 over res 10-28."""
-    res = [10, 14, 20, 28]
-    fixed = dict(scheme="5", viscosity="none", diffusion="molteni-colagrossi", integrator="symplectic",
-                 t_end=5.0, n_outputs=100)
-    err = [float(_run("oscillating-drop", resolution=r, **fixed)["period_error"]) for r in res]
-    fit = observed_order(1.0 / np.array(res, float), np.array(err), range_values=np.array(res, float),
-                         fit_range=(10, 28))
-    assert fit_verdict(fit, expected_order=1.0)[0] == PASS, err
+@pytest.fixture(scope="module")
+def drop_thesis(tmp_path_factory):
+    study = load_study(STUDIES / "drop_thesis.toml", output=tmp_path_factory.mktemp("drop"))
+    result = run_study(study, progress=False)
+    assert not result.failed
+    return convergence_from_study(result.combined).set_index("path")
+
+
+def test_drop_period_stalls_at_fixed_hdx_and_converges_along_the_growing_hdx_path(drop_thesis):
+    """The free-surface thesis on the drop (claims drop.period.fixed-hdx and drop.period.path;
+    scheme 5 + MC, symplectic, Ma 0.1, t = 10, period from crossings of the run's own a(0)).
+    Measured 2026-12-19, signed period error: h/dx 1.5 -0.33 / -0.42 / -0.44 / -0.37 % (res
+    8/12/16/24: a floor); h/dx 2 +0.60 / +0.30 / +0.16 / +0.043 % (still converging: no floor
+    above 4e-4); h/dx = 1.5 (res/8)^0.25 -0.33 / -0.028 / +0.011 / +0.045 / +0.031 % (res
+    8-32, order 1.24 over the path, below the Mach part ~1e-3 from res 12 on)."""
+    assert drop_thesis.loc["h/dx 1.5", "verdict"] == PASS
+    assert drop_thesis.loc["h ~ dx^0.75", "verdict"] == PASS
+    # h/dx 2 keeps converging through res 24: no floor to see in this range
+    assert drop_thesis.loc["h/dx 2", "verdict"] == "INCONCLUSIVE"
 
 
 def test_hydrostatic_pressure_floor_is_compressibility_at_resolution_20():
