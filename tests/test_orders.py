@@ -10,7 +10,6 @@ fails the suite).
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from sphverify.cases import load_case
 from sphverify.config import RunConfig
@@ -52,22 +51,29 @@ def test_hydrostatic_pressure_floor_is_compressibility():
     assert e[0.1] < 0.01  # the lecture's claim: Antuono holds the state (the case's expectation)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured 2026-12-16: the inviscid drop's period error stays at 0.4-0.8 % over resolutions 8-28 "
-    "(scheme 5 + MC, symplectic, Ma 0.1) and is unchanged at Ma 0.05 (0.61 %): neither O(h) nor "
-    "O(Ma^2); the source of the floor is not identified"))
-def test_inviscid_drop_period_converges():
-    """Theory: the SPH error at a free surface is O(h) (kernel truncation; Colagrossi, Antuono &
-    Le Touze 2009), so the period error against the ellipse ODE should fall at order >= 0.8 over
-    resolutions 8-16 (a factor 2)."""
+def test_inviscid_drop_period_stalls_at_fixed_hdx_and_converges_with_growing_hdx():
+    """The free-surface thesis (claims drop.period.fixed-hdx and drop.period.path, docs/claims.md):
+    at fixed h/dx 1.5 the period error does not converge (a dx/h floor, Quinlan et al. 2006);
+    along h/dx = 1.5 (res/8)^0.25 (h and dx/h -> 0 together) it falls at order >= 0.55 (O(h)
+    with h ~ dx^0.75, minus the order tolerance). Resolutions 8-16, t = 5 (one period), period
+    from crossings of the run's own a(0). Measured 2026-12-19, signed: h/dx 1.5 -0.42 / -0.53 /
+    -0.62 %; path -0.42 / -0.09 / -0.015 %."""
+    from sphverify.convergence import floor_verdict
+
     res = [8, 12, 16]
     fixed = dict(scheme="5", viscosity="none", diffusion="molteni-colagrossi", integrator="symplectic",
                  t_end=5.0, n_outputs=100)
-    err = [float(_run("oscillating-drop", resolution=r, **fixed)["period_error"]) for r in res]
-    fit = observed_order(1.0 / np.array(res, float), np.array(err), range_values=np.array(res, float),
-                         fit_range=(8, 16))
-    verdict, reason = fit_verdict(fit, expected_order=1.0)
-    assert verdict == PASS, (err, reason)
+    x = 1.0 / np.array(res, float)
+    fixed_hdx = [float(_run("oscillating-drop", resolution=r, hdx=1.5, **fixed)["period_error"]) for r in res]
+    path = [float(_run("oscillating-drop", resolution=r, hdx=round(1.5 * (r / 8) ** 0.25, 4), **fixed)["period_error"])
+            for r in res]
+    floor = observed_order(x, np.array(fixed_hdx), range_values=np.array(res, float), expected_order=1.0)
+    assert floor_verdict(floor, expected_order=1.0)[0] == PASS, fixed_hdx
+    along = observed_order(x, np.array(path), range_values=np.array(res, float), fit_range=(8, 16))
+    verdict, reason = fit_verdict(along, expected_order=0.75, min_order=0.55)
+    assert verdict == PASS, (path, reason)
+    # the path ends an order of magnitude below the fixed-h/dx floor
+    assert path[-1] < 0.1 * fixed_hdx[-1], (path, fixed_hdx)
 
 
 def test_standing_wave_decay_ratio_trends():
