@@ -56,7 +56,8 @@ def test_drop_period_at_fixed_hdx_stays_on_its_floor():
     """inviscid drop, scheme 5 + delta-SPH, fixed h/dx 1.5 (claim drop.period.fixed-hdx): the
     period error stalls at the dx/h floor, -0.33 to -0.44 % at res 8-24 (t = 10, measured
     2026-12-19), four times the Mach-dependent part (~1e-3). Asserted: within 1 % at res 15 and
-    25 and not converging (ratio of the two within [0.5, 2]; O(h) would give 0.6)."""
+    25 and not converging: their ratio within [0.75, 2] (O(h) would give 15/25 = 0.6; the floor drifts
+    by up to 1.5x over a factor 2 in resolution at t = 5, measured at res 8-16)."""
     errs = {}
     for res in (15, 25):
         ds = run("oscillating-drop", scheme="5", viscosity="none", diffusion="molteni-colagrossi",
@@ -64,7 +65,7 @@ def test_drop_period_at_fixed_hdx_stays_on_its_floor():
         errs[res] = float(ds.period_error)
     print("drop period errors:", errs)
     assert errs[25] < 0.01 and errs[15] < 0.01
-    assert 0.5 <= errs[25] / errs[15] <= 2.0
+    assert 0.75 <= errs[25] / errs[15] <= 2.0
 
 
 def test_drop_viscous_power_ratios_trend():
