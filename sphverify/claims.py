@@ -232,9 +232,10 @@ _CLAIMS = [
           "the fitted decay rate of the maximum speed tends to the exact b = -8 pi^2 / Re",
           "exact solution of the Taylor-Green vortex (Taylor & Green 1937, doi:10.1098/rspa.1937.0036)",
           "|decay_rate_ratio - 1| along the study's paths", "0, converging at order >= 1",
-          "order >= 1 (half the smoothing order 2); a line that no longer falls converges if within 0.02 (the "
-          "O(Ma^2) compressibility error at Ma 0.1, docs/cases.md)", "theory bound",
-          expected_order=2.0, min_order=1.0, exact=1.0, max_distance=0.02, kind="order"),
+          "order >= 1 (half the smoothing order 2); within 0.05 no order is resolvable: the fixed-h/dx floor of "
+          "the same study's velocity error (0.03, claim tg.fixed-hdx-floor) plus the O(Ma^2) compressibility "
+          "part (0.02 at Ma 0.1, docs/cases.md)", "refinement estimate",
+          expected_order=2.0, min_order=1.0, exact=1.0, max_distance=0.05, kind="order"),
     # ---------------------------------------------------------------- oscillating drop
     Claim("drop.period.fixed-hdx", LECTURE,
           "at fixed h/dx the drop's period error stalls at a dx/h floor: consistency at a free surface needs "
