@@ -281,20 +281,24 @@ def test_verdict_table_comes_first_with_computed_rows(built):
     _, _, html_path, pdf_path = built
     text = html_path.read_text()
     assert text.index('id="verdicts"') < text.index('id="study-')
-    table = text[text.index('id="verdicts"'):]
-    table = table[table.index("<table>"):table.index("</table>")]
+    page = text[text.index('id="verdicts"'):text.index('id="about-this-report"')]
+    # grouped by claim, counts per group at the top; every threshold is a regression guard row
+    assert "Regression guards:" in page.split("<table>")[0]
+    rows = re.findall(r'<tr( class="(\w+)")?>(.*?)</tr>', page)
+    by_threshold = {}
+    for _, cls, cells in rows:
+        m = re.search(r"threshold #(\d)", cells)
+        if m:
+            by_threshold.setdefault(m.group(1), set()).add(cls or "none")
     # the theory threshold #2 fails on every h/dx 1.5 run; the order threshold #3 passes on the
-    # synthetic study (order 2) and fails on the failed runs; #4 has no run: INCONCLUSIVE
-    assert "threshold #2" in table and "threshold #3" in table and "threshold #4" in table
-    rows = re.findall(r'<tr class="(\w+)"><td>([^<]*)</td>', table)
-    by_claim = {}
-    for cls, claim in rows:
-        by_claim.setdefault(claim.split("(")[-1].rstrip(")"), set()).add(cls)
-    assert by_claim["theory threshold #2"] == {"fail"}
-    assert by_claim["theory threshold #4"] == {"warn"}
-    assert by_claim["order threshold #3"] == {"pass", "fail"}
-    # the regression thresholds are summed up in one row
-    assert table.count("CI regression thresholds") == 1
+    # synthetic study (order 2) and fails on the failed runs; #4 has no run: not run here (no
+    # status, not counted)
+    assert by_threshold["2"] == {"fail"}
+    assert by_threshold["3"] == {"pass", "fail"}
+    assert by_threshold["4"] == {"none"}
+    assert "not run here" in page
+    # each FAIL gets one line of what the source says beside what was measured
+    assert page.count("/ measured:") == sum(cls == "fail" for _, cls, _ in rows)
 
 
 def test_report_fits_the_study_metric_with_the_study_claim():
@@ -314,4 +318,6 @@ def test_report_fits_the_study_metric_with_the_study_claim():
     assert got == {**fit_options(settings), "expected_order": 2.0}
     assert got["fit_range"] == [25, 200] and got["min_order"] == 1.5
     other = fit_settings(study, "velocity_error_l1")
-    assert "fit_range" not in other and other["expected_order"] == 2.0  # the case's declared order
+    # another metric's fit is a diagnostic: no expected order, so no verdict the page-1 rows lack
+    # (its claim, if any, is a case expectation row computed by sphverify.verdicts)
+    assert "fit_range" not in other and other["expected_order"] is None

@@ -272,11 +272,13 @@ def verdict_section(w: ReportWriter, rows):
         table_rows, row_status = [], []
         for r in group_rows:
             table_rows.append([r.claim_id, r.claim, r.expected, r.observed, r.verdict, r.source])
-            row_status.append(status.get(r.verdict, "warn"))
+            # not run here / diagnostic: listed without a status (they are not verdicts)
+            row_status.append(status.get(r.verdict, "warn") if r.verdict in ("PASS", "FAIL", "INCONCLUSIVE") else "")
             for guard in r.guard_rows:  # listed under the claim, counted in the regression group
                 table_rows.append(["  guard", guard.claim, guard.expected, guard.observed, guard.verdict,
                                    "regression guard (counted under Regression guards)"])
-                row_status.append(status.get(guard.verdict, "warn") if guard.verdict != NOT_RUN else "")
+                row_status.append(status.get(guard.verdict, "warn")
+                                  if guard.verdict in ("PASS", "FAIL", "INCONCLUSIVE") else "")
         w.table(Table(["claim id", "claim", "expected", "observed", "verdict", "source"], table_rows,
                       title=GROUP_TITLES[g], row_status=row_status, max_chars_pdf=60))
         fails = [r for r in group_rows if r.verdict == "FAIL"]
