@@ -298,6 +298,22 @@ _CLAIMS = [
           "|decay_rate_elevation_ratio - 1/2| along the study's resolutions", "0, falling at O(h)",
           "order >= 0.5; converged if within 0.05 when the line stops falling (the boundary-layer part, as for MG)",
           "theory bound", expected_order=1.0, min_order=0.5, exact=0.5, max_distance=0.05, kind="order"),
+    Claim("wave.decay.fixed-hdx", LECTURE,
+          "at fixed h/dx the wave's decay-rate error stalls at a dx/h floor (consistency at a free surface needs "
+          "h -> 0 and dx/h -> 0 together)",
+          _lec("SPH: From the Discrete Level to Continuum", "N -> infinity, W_ij -> delta_ij") +
+          f"; the floor at fixed h/dx: {QUINLAN}, sec. 3",
+          "local orders of |elevation-fit decay rate / exact - 1| along the fixed-h/dx path (MG, Re 100)",
+          "finest local order below half the O(h) order 1: a floor", "finest local order < 0.5 x 1",
+          "theory bound", expected_order=1.0, kind="floor"),
+    Claim("wave.decay.path", LECTURE,
+          "along h/dx = 1.5 (res/20)^0.25 (h ~ dx^0.75) the wave's decay-rate error converges",
+          _lec("Smoothed viscous terms / Energy conservation for free-surface flow",
+               "int <div V>^MG . u dV = - int V:D dV + mu O(h)") + "; exact rate: the linearised initial-value "
+          "solution (Prosperetti 1981, doi:10.1063/1.863522)",
+          "observed order of |elevation-fit decay rate / exact - 1| against dx", "0.75 (O(h) with h ~ dx^0.75)",
+          ORDER_TOLERANCE_NOTE + "; within 0.01 (the O((kA)^2) nonlinear part at kA 0.1) no order is resolvable",
+          "order tolerance", expected_order=0.75, max_distance=0.01, kind="order"),
     Claim("wave.frequency", TOOLKIT, "the wave's frequency tends to the exact linearised one",
           "exact linearised initial-value solution (sphverify.references.standing_wave)",
           "|frequency_ratio - 1| along the study's resolutions", "0",

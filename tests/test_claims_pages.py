@@ -27,7 +27,7 @@ RES = [16, 24, 32, 48]
 
 def _study(tmp_path):
     """reports/studies/tg: fixed h/dx 2 (4 h^2 + 0.05: O(h^2) then a floor) and h ~ dx^0.75 (exact dx^1.5),
-    the decay-rate ratio 1 + 0.5 h (O(h)) on both; a thresholds file of two guards, one of which
+    the decay-rate ratio 1 + 5 h (O(h), above the claim's 0.05 accuracy floor) on both; a thresholds file of two guards, one of which
     matches no run (not run here)."""
     law = {"coefficient": 2.0, "exponent": 0.25, "reference": 16.0}
     points = [(2.0, r) for r in RES] + [(round(2.0 * (r / 16) ** 0.25, 4), r) for r in RES[1:]]
@@ -41,7 +41,7 @@ def _study(tmp_path):
         i, j = hdx.index(h), RES.index(r)
         hh = h / r
         err[i, j] = 4.0 * hh**2 + (0.05 if h == 2.0 else 0.0)
-        ratio[i, j] = 1.0 + 0.5 * hh
+        ratio[i, j] = 1.0 + 5.0 * hh
         status[i, j] = "ok"
         config[i, j] = json.dumps(RunConfig.build(CASE, resolution=r, hdx=h, t_end=1.0).resolved(), sort_keys=True)
     settings = {"metric": "velocity_error_l1", "against": "resolution", "claim": "tg.path-order",
@@ -90,7 +90,7 @@ def test_the_claims_hold_on_exact_data(verdicts):
     assert by[("tg.path-order", "h ~ dx^0.75")].verdict == "PASS"  # exact dx^1.5
     assert by[("tg.fixed-hdx-floor", "h/dx 2")].verdict == "PASS"  # 4 h^2 + 0.05 stalls (finest local order 0.35)
     assert "stalls" in by[("tg.fixed-hdx-floor", "h/dx 2")].observed
-    # the expectation on the decay-rate ratio: |ratio - 1| = 0.5 h falls at order 1 at fixed h/dx
+    # the expectation on the decay-rate ratio: |ratio - 1| = 5 h falls at order 1 at fixed h/dx
     # (>= its minimum 1: PASS) and 0.75 along the path (FAIL: below 1)
     exp = {r.key.split(":")[-1]: r for r in rows if r.claim_id == "tg.decay-rate"}
     assert exp["h/dx 2"].verdict == "PASS" and exp["h ~ dx^0.75"].verdict == "FAIL"

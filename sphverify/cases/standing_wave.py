@@ -109,7 +109,7 @@ class StandingWave(Case):
     # ``*_ratio_mode`` ratios are not listed: an exact solver does not score 1 on them (the IVP's
     # own values are ``decay_rate_ivp / decay_rate_mode`` etc., 0.989 at Re 100)
     metric_kinds = {"decay_rate_ratio": "ratio", "decay_rate_elevation_ratio": "ratio", "frequency_ratio": "ratio",
-                    "decay_rate_fits_disagreement": "error"}
+                    "decay_rate_fits_disagreement": "error", "decay_rate_elevation_error": "error"}
     # claims of sphverify.claims: convergence of each metric's distance from its exact value
     expectations = (
         Expectation("wave.mg-decay", "decay_rate_ratio", where=(("viscosity", "mg"),)),
@@ -141,6 +141,7 @@ class StandingWave(Case):
         "decay_rate_elevation_ratio_mode": ("elevation-fit decay rate / normal-mode gamma", "1"),
         "frequency_ratio_mode": ("fitted frequency / normal-mode omega", "1"),
         "decay_rate_fits_disagreement": ("|energy-fit rate / elevation-fit rate - 1|", "1"),
+        "decay_rate_elevation_error": ("|elevation-fit decay rate / the exact solution's - 1|", "1"),
     }
     wavelength = 1.0
     rho0 = 1.0
@@ -273,7 +274,8 @@ class StandingWave(Case):
         d_ivp, w_fit_ivp = elevation_fit(times[window], eta_ivp[window], (amp, gamma, omega))
         out.update(decay_rate_elevation=d_sph, decay_rate_elevation_ivp=d_ivp, frequency=w_fit, frequency_ivp=w_fit_ivp,
                    decay_rate_elevation_ratio=d_sph / d_ivp, decay_rate_elevation_ratio_mode=d_sph / gamma,
-                   frequency_ratio=w_fit / w_fit_ivp, frequency_ratio_mode=w_fit / omega)
+                   frequency_ratio=w_fit / w_fit_ivp, frequency_ratio_mode=w_fit / omega,
+                   decay_rate_elevation_error=abs(d_sph / d_ivp - 1.0))
         if "decay_rate_ratio" in out:
             out["decay_rate_fits_disagreement"] = abs(out["decay_rate_ratio"] / out["decay_rate_elevation_ratio"] - 1.0)
         return out
