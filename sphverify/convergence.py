@@ -275,8 +275,11 @@ def floor_verdict(fit: OrderFit, expected_order: float, floor_fraction=DEFAULT_F
     lo = [float(v) for v in fit.local_orders if np.isfinite(v)]
     shown = ", ".join(f"{v:.2g}" for v in lo)
     last, finest = lo[-1], float(fit.error[-1])
-    if last < GROWTH_ORDER:
-        return FAIL, f"local orders {shown}: the error grows like 1/h at the finest pair (a divergence, not a floor)"
+    if last < GROWTH_ORDER and (len(lo) == 1 or lo[-2] < GROWTH_ORDER):
+        return FAIL, f"local orders {shown}: the error grows like 1/h (a divergence, not a floor)"
+    if last < GROWTH_ORDER:  # fell, then rose at the finest pair: |e| of a signed error passing zero
+        return INCONCLUSIVE, (f"local orders {shown}: the error fell, then rose at the finest pair (a sign change "
+                              "of the error or its floor: |e| cannot tell them apart)")
     if last < floor_fraction * expected_order:
         return PASS, (f"local orders {shown}: does not converge, stalls at a floor of about {finest:.2g} (finest "
                       f"local order {last:.2g} < {floor_fraction:g} x {expected_order:g})")

@@ -142,6 +142,11 @@ def test_floor_and_path_claims_on_exact_data():
     errors3 = {(1.5, r): 0.1 * (r / 8) for r in (8, 12, 16, 24)}
     ds3 = _drop_study(errors3, {"h/dx 1.5": ({"hdx": 1.5}, None, "drop.period.fixed-hdx")})
     assert convergence_from_study(ds3).iloc[0]["verdict"] == "FAIL"
+    # a signed error passing zero (-5 %, -1.3 %, +0.2 %, +1.25 %: the wave at h/dx 1.5) gives |e|
+    # falling, then rising: not a divergence, INCONCLUSIVE
+    errors4 = dict(zip([(1.5, r) for r in (8, 12, 16, 24)], [0.052, 0.013, 0.002, 0.0125]))
+    ds4 = _drop_study(errors4, {"h/dx 1.5": ({"hdx": 1.5}, None, "drop.period.fixed-hdx")})
+    assert convergence_from_study(ds4).iloc[0]["verdict"] == "INCONCLUSIVE"
 
 
 def test_a_study_row_without_a_claim_is_detected():
