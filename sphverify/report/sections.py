@@ -340,10 +340,10 @@ def consistency_section(w: ReportWriter, path: Path):
     if claims:
         w.paragraph(f"Operator consistency study ({'quick' if ds.attrs.get('quick') else 'full'}): "
                     f"{ds.attrs.get('n_configurations', '?')} configurations. Orders are slopes of log error "
-                    "against log h (O(1/h) is -1). Verdicts are computed from the dataset: PASS where the "
-                    "lecture's claim holds, FAIL where the measurement contradicts or qualifies it (detail).")
-        w.table(Table(["#", "topic", "quantity", "observed", "expected", "verdict", "detail"],
-                      [[r["claim"], r["topic"], r["quantity"], r["observed"], r["expected"], r["verdict"],
+                    "against log h (O(1/h) is -1). Verdicts are computed from the dataset (the same rows as "
+                    "page 1, by claim id: statement, source and tolerance in sphverify.claims).")
+        w.table(Table(["claim id", "topic", "quantity", "observed", "expected", "verdict", "detail"],
+                      [[r["id"], r["topic"], r["quantity"], r["observed"], r["expected"], r["verdict"],
                         r["detail"]] for r in claims],
                       title="Claims of the lecture against the measurements",
                       row_status=[{"PASS": "pass", "FAIL": "fail"}.get(r["verdict"], "warn") for r in claims],
