@@ -7,8 +7,10 @@ References (``sphverify.references.oscillating_drop``):
 
 * inviscid runs (``--viscosity none`` or ``artificial``): the drop stays an ellipse with
   semi-axes ``a`` and ``b = R^2/a``, ``u = A(t)(x, -y)``, from the exact ellipse ODE:
-  ``semi_axis_a_exact``, ``semi_axis_error``, ``period_exact``, ``period_error`` (expected
-  order 1: the free surface limits integrated quantities to O(h), docs/cases.md);
+  ``semi_axis_a_exact``, ``semi_axis_error`` (and its RMS over the run, ``semi_axis_error_rms``),
+  ``period_exact``, ``period_error`` and ``period_error_signed`` (the period from crossings of
+  the run's own a(0), ``upward_crossing_period``); their claims (a floor at fixed h/dx,
+  convergence along h ~ dx^(1-eps)) are in sphverify.claims and docs/claims.md;
 * viscous runs (``mg``, ``morris``): the viscous affine model (same ellipse kinematics, the
   dissipation ``4 mu A^2 pi a b`` through a Rayleigh function), exact for the dissipation at
   leading order in 1/Re only (the surface boundary layer is neglected): ``semi_axis_a_model``,
