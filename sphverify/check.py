@@ -381,9 +381,11 @@ def evaluate(thresholds: list[Threshold], runs: list[RunRecord], allow_unmatched
 
 
 def format_table(table) -> str:
-    """The result table as aligned text (metric, where, run, value, bound, margin, result)."""
-    header = ["#", "origin", "metric", "where", "run", "value", "bound", "margin", "result"]
-    lines = [[str(r.threshold), r.origin, r.metric, r.where, r.run, "-" if math.isnan(r.value) else f"{r.value:.5g}",
+    """The result table as aligned text (origin, the claim it guards, metric, where, run, value,
+    bound, margin, result)."""
+    header = ["#", "origin", "claim", "metric", "where", "run", "value", "bound", "margin", "result"]
+    lines = [[str(r.threshold), r.origin, getattr(r, "claim", "") or "-", r.metric, r.where, r.run,
+              "-" if math.isnan(r.value) else f"{r.value:.5g}",
               r.bound, "-" if math.isnan(r.margin) else f"{100 * r.margin:+.1f}%",
               r.result + (f" ({r.detail})" if r.detail and r.result != "PASS" else "")]
              for r in table.itertuples()]
