@@ -14,7 +14,7 @@ STUDIES     := taylor_green_quick taylor_green taylor_green_path_quick oscillati
                hydrostatic standing_wave
 # production-resolution studies of `make verify` (also in the report when present); drop_thesis:
 # the free-surface thesis on the drop at t = 10, res 8-32 (about 10 min on one core); wave_thesis:
-# the same refinement paths on the standing wave's decay rate, res 20-60 (about 2 min)
+# the same refinement paths on the standing wave's decay rate, res 20-120 (about 8 min)
 VERIFY_STUDIES := taylor_green_path drop_thesis wave_thesis
 STUDY_DATA  := $(STUDIES:%=reports/studies/%/combined.nc)
 CONSISTENCY := reports/consistency/consistency.nc
