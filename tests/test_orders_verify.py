@@ -67,6 +67,21 @@ def test_drop_period_stalls_at_fixed_hdx_and_converges_along_the_growing_hdx_pat
     assert drop_thesis.loc["h/dx 2", "verdict"] == "INCONCLUSIVE"
 
 
+def test_wave_decay_rate_stalls_at_fixed_hdx_and_converges_along_the_growing_hdx_path(tmp_path):
+    """The same thesis on the standing wave (claims wave.decay.fixed-hdx and wave.decay.path; MG,
+    Re 100, t = 4). Measured 2026-12-19, elevation-fit decay rate / exact: h/dx 1.5 0.948 /
+    0.987 / 1.002 / 1.013 / 1.016 / 1.019 (res 20-120: a floor near +1.9 %), h/dx 2 1.027 /
+    1.050 / 1.045 / 1.038 (res 20-60: +3.8 %), h/dx = 1.5 (res/20)^0.25 0.948 / 1.071 / 1.069 /
+    1.038 / 1.026 / 1.005 (order 1.27)."""
+    study = load_study(STUDIES / "wave_thesis.toml", output=tmp_path / "wave")
+    result = run_study(study, progress=False)
+    assert not result.failed
+    table = convergence_from_study(result.combined).set_index("path")
+    assert table.loc["h/dx 1.5", "verdict"] == PASS
+    assert table.loc["h/dx 2", "verdict"] == PASS
+    assert table.loc["h ~ dx^0.75", "verdict"] == PASS
+
+
 def test_hydrostatic_pressure_floor_is_compressibility_at_resolution_20():
     """O(Ma^2): halving Ma divides the interior pressure error by about 4 (bound 3). Measured
     2026-12-16 at res 20, t = 4: 0.0024 against 0.00029 (8.4)."""
