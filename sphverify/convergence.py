@@ -628,14 +628,16 @@ def cheapest_for_target(table: pd.DataFrame, target_error: float) -> pd.Series |
 CLI_NAME = "convergence"
 
 
-ORDER_COLUMNS = ("path", "order", "n_used", "used", "span", "local_orders", "floor", "expected_order",
+ORDER_COLUMNS = ("path", "claim", "order", "n_used", "used", "span", "local_orders", "floor", "expected_order",
                  "min_order", "verdict", "reason")
 ORDER_LEGEND = """\
-Columns: order = least-squares slope of log error against log spacing (1/resolution) over `used`;
+Columns: claim = its entry in sphverify.claims (statement, source, tolerance: docs/claims.md);
+order = least-squares slope of log error against log spacing (1/resolution) over `used`;
 span = finest/coarsest resolution used; local_orders = slopes of consecutive points, coarse to
 fine; floor = median error of the saturated tail (NaN: none); min_order = the order a PASS needs
-(expected - tolerance unless the study sets min_order). Verdicts: PASS / FAIL, or INCONCLUSIVE
-with fewer than 3 points, a span under 2x, an error that does not fall, or no expected order."""
+(expected - tolerance unless the claim or the study sets it). Verdicts: PASS / FAIL, or
+INCONCLUSIVE with fewer than 3 points, a span under 2x, an error that does not fall, or no
+expected order; a floor claim (fixed h/dx) passes when the line stops converging."""
 
 
 def format_order_table(table: pd.DataFrame) -> str:
