@@ -16,9 +16,11 @@ endif
 # default studies (studies/NAME.toml -> reports/studies/NAME/combined.nc)
 STUDIES     := taylor_green_quick taylor_green taylor_green_path_quick oscillating_drop oscillating_drop_viscous \
                hydrostatic standing_wave
-# production-resolution studies of `make verify` (also in the report when present)
-# (pysph_*: PySPH's own examples, installed into .cache/peer/venv on first use; docs/external_codes.md)
-VERIFY_STUDIES := taylor_green_path elliptical_drop pysph_elliptical_drop pysph_taylor_green
+# production-resolution studies of `make verify` (also in the report when present); drop_thesis:
+# the free-surface thesis on the drop at t = 10, res 8-32 (about 10 min on one core); wave_thesis:
+# the same refinement paths on the standing wave's decay rate, res 20-120 (about 8 min);
+# pysph_*: PySPH's own examples, installed into .cache/peer/venv on first use (docs/external_codes.md)
+VERIFY_STUDIES := taylor_green_path drop_thesis wave_thesis elliptical_drop pysph_elliptical_drop pysph_taylor_green
 STUDY_DATA  := $(STUDIES:%=reports/studies/%/combined.nc)
 CONSISTENCY := reports/consistency/consistency.nc
 

@@ -188,14 +188,15 @@ def fit_settings(study: StudyData, metric: str) -> dict:
     from sphverify.convergence import fit_options
 
     if metric == study.settings.get("metric"):
-        out = fit_options(study.settings)
-    else:
-        # the asymptotic range is the study's statement about its resolutions, so it holds for
-        # every metric: with detection instead, a metric whose finest point looks saturated was
-        # fitted on two points although the study declares all three asymptotic
-        fit_range = fit_options(study.settings)["fit_range"]
-        out = {"fit_range": fit_range} if fit_range else {}
-    out["expected_order"] = expected_order(study, metric)
+        # the study's claim, exactly as the verdict table reads it (one verdict per claim)
+        return fit_options(study.settings)
+    # another metric: its fit is shown, its verdict is the case expectation's row (if any). The
+    # asymptotic range is the study's statement about its resolutions, so it holds for every
+    # metric: with detection instead, a metric whose finest point looks saturated was fitted on
+    # two points although the study declares all three asymptotic
+    fit_range = fit_options(study.settings)["fit_range"]
+    out = {"fit_range": fit_range} if fit_range else {}
+    out["expected_order"] = None
     return out
 
 

@@ -68,7 +68,9 @@ def convergence_figure(study: StudyData, c: xr.Dataset, metrics: list, against: 
             text = path.name
             if row is not None:
                 n_used = int(row["n_used"])
-                text += ": " + order_text(row["order"], n_used, row["verdict"] if n_used >= 3 and not diagnostic else "")
+                # a verdict only where the fit is a claim (page 1's row)
+                claimed = n_used >= 3 and not diagnostic and bool(row.get("claim"))
+                text += ": " + order_text(row["order"], n_used, row["verdict"] if claimed else "")
                 xs = np.sort(x[ok & used])
                 if n_used >= 3 and math.isfinite(row["order"]) and xs.size >= 2:
                     ax.plot(xs, row["constant"] * xs ** row["order"], "--", color=color, lw=1.0)
