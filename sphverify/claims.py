@@ -281,6 +281,13 @@ _CLAIMS = [
           "energy_decay_ratio at the finest run", "1",
           "+-10 %: the model neglects the surface boundary layer, O(Re^-1/2) = 0.1 at Re 100", "theory bound",
           exact=1.0, low=0.9, high=1.1, kind="band"),
+    # ---------------------------------------------------------------- elliptical drop (peer codes' test)
+    Claim("edrop.semi-axis", TOOLKIT,
+          "the elliptical drop's semi-axis error against the ellipse ODE (Omega = 0) converges at O(h)",
+          "exact reference: Monaghan 1994, J. Comput. Phys. 110, 399, doi:10.1006/jcph.1994.1034, sec. 4 (the "
+          f"ellipse ODE); integrated quantities at a free surface O(h): {CAL2009}",
+          "observed order of |a - a_exact| / R against dx", "1", ORDER_TOLERANCE_NOTE, "order tolerance",
+          expected_order=1.0, kind="order"),
     # ---------------------------------------------------------------- standing wave
     Claim("wave.mg-decay", LECTURE,
           "with MG the wave's energy and elevation decay at the exact linearised rate (MG dissipates 2 mu D:D)",
