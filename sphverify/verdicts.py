@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 PASS, FAIL, INCONCLUSIVE = "PASS", "FAIL", "INCONCLUSIVE"
@@ -236,7 +236,33 @@ def study_rows(folder: Path) -> list[VerdictRow]:
         case = load_case(combined.attrs.get("case_spec") or combined.attrs.get("case", ""))
     except ValueError:
         return rows
-    return rows + expectation_rows(combined, case, name)
+    return rows + expectation_rows_with_spread(combined, case, name)
+
+
+def expectation_rows_with_spread(combined, case, study_name: str) -> list[VerdictRow]:
+    """``expectation_rows`` of the unperturbed runs; with a perturbation axis (``[perturbation]``
+    of the study, e.g. a 1 % change of dt) each row is judged on every member too, and a PASS
+    or FAIL that a member does not share becomes INCONCLUSIVE: the same rule as the convergence
+    rows (``sphverify.convergence.convergence_with_spread``), so one claim gives one row."""
+    from sphverify.convergence import perturbation_axis, perturbation_member
+
+    axis = perturbation_axis(combined)
+    if axis is None:
+        return expectation_rows(combined, case, study_name)
+    p = json.loads(combined.attrs["perturbation"])
+    members = {v: {r.key: r for r in expectation_rows(perturbation_member(combined, v), case, study_name)}
+               for v in p["values"]}
+    out = []
+    for row in members[p["nominal"]].values():
+        verdicts = {v: (m[row.key].verdict if row.key in m else "missing") for v, m in members.items()}
+        listed = ", ".join(f"{_g(v)}: {verdict}" for v, verdict in verdicts.items())
+        if row.verdict in (PASS, FAIL) and any(v != row.verdict for v in verdicts.values()):
+            row = replace(row, verdict=INCONCLUSIVE,
+                          observed=f"{row.observed}; the verdict changes under the perturbation ({axis} {listed})")
+        else:
+            row = replace(row, observed=f"{row.observed}; the same verdict at every {axis} ({listed})")
+        out.append(row)
+    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -121,3 +121,41 @@ def test_seed_axis_perturbs_the_lattice_by_its_amplitude():
         d = np.abs(p - pos[0])
         d = np.minimum(d, 1.0 - d)  # periodic unit box
         assert 0 < d.max() <= 2e-6 * dx * (1 + 1e-9)
+
+
+def _expectation_combined(ratios: dict):
+    """A combined dataset over dt_scale x resolution (24, 32, 48) whose runs have
+    ``decay_rate_ratio`` = ``ratios[scale]``, judged by the claim ``tg.decay-rate``."""
+    scales, res = sorted(ratios), [24, 32, 48]
+    values = np.array([ratios[s] for s in scales], float)
+    config = np.array([[json.dumps({"case": "taylor-green", "resolution": r, "cfl": 0.5 * s, "t_end": 1.0})
+                        for r in res] for s in scales], dtype=object)
+    ds = xr.Dataset({"decay_rate_ratio": (("dt_scale", "resolution"), values),
+                     "status": (("dt_scale", "resolution"), np.full(values.shape, "ok", dtype=object)),
+                     "config": (("dt_scale", "resolution"), config)},
+                    coords={"dt_scale": scales, "resolution": res})
+    ds.attrs.update(axes=json.dumps(["dt_scale", "resolution"]), fixed="{}", convergence="{}",
+                    perturbation=json.dumps({"axis": "dt_scale", "values": scales, "nominal": 1.0}))
+    return ds
+
+
+def test_an_expectation_is_one_row_and_inconclusive_where_the_perturbation_flips_it():
+    """A case expectation over a perturbed study: one row per claim and path (the members'
+    cfl values do not make lines of their own), judged by the same spread rule as the
+    convergence rows. Unperturbed: |ratio - 1| = 0.08 / 0.045 / 0.02 (order 1.96 >= 1, PASS);
+    at dt_scale 1.01 the finest distance is 0.06 (order 0.4 < 1, FAIL): INCONCLUSIVE."""
+    from sphverify.cases import load_case
+    from sphverify.verdicts import Expectation, FAIL, INCONCLUSIVE as INC, expectation_rows_with_spread
+
+    case = load_case("taylor-green")
+
+    class Case:  # the built-in case with one expectation, on the metric the fake runs carry
+        name = case.name
+        expectations = (Expectation("tg.decay-rate", "decay_rate_ratio"),)
+
+    good, flipped = [1.08, 1.045, 1.02], [1.08, 1.045, 1.06]
+    rows = expectation_rows_with_spread(_expectation_combined({0.99: good, 1.0: good, 1.01: flipped}), Case(), "s")
+    assert len(rows) == 1 and rows[0].verdict == INC and "1.01: FAIL" in rows[0].observed
+    rows = expectation_rows_with_spread(_expectation_combined({0.99: flipped, 1.0: flipped, 1.01: flipped}),
+                                        Case(), "s")
+    assert len(rows) == 1 and rows[0].verdict == FAIL and "the same verdict at every dt_scale" in rows[0].observed
