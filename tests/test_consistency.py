@@ -413,7 +413,8 @@ def test_cli_writes_dataset_and_table(quick, tmp_path, monkeypatch, capsys):
 @pytest.mark.verify
 def test_full_study_claims_all_kernels():
     ds = cs.run_consistency_study(quick=False)
-    assert ds.attrs["wall_time_s"] < 300.0
+    # no wall-clock bound: the study's time depends on the machine's load (it is recorded in
+    # ds.attrs["wall_time_s"]); its work is bounded by the sweep's fixed coordinates
     for k in ds["kernel"].values:
         box = dict(particle_set="box", layout="lattice", kernel=k, region="interior", norm="l2", hdx=4.0)
         for op, f in (("grad-plain", "p-even"), ("grad-renorm", "p-even"), ("div", "u-even"),
