@@ -234,15 +234,24 @@ class MorrisViscosity:
 
 
 @dataclass(frozen=True)
-class EspanolRevengaViscosity(MorrisViscosity):
+class EspanolRevengaViscosity:
     """Espanol & Revenga (2003) viscous term as the transport-velocity scheme writes it (Adami,
     Hu & Adams 2013, eq. 8; ``espanol_revenga_pair``): a Morris-type sum with the volume weight
     ``(V_i^2 + V_j^2)`` and the harmonic mean of ``eta_i = mu rho_i / rho0``; tends to
     ``mu lap u`` (docs/schemes.md, section 6). Pairwise antisymmetric (momentum conserving),
-    not angular-momentum conserving. (A Morris viscosity by kind: same parameter, same limit.)"""
+    not angular-momentum conserving."""
 
+    mu: float
     name: ClassVar[str] = "espanol-revenga"
     pair = staticmethod(espanol_revenga_pair)
+    conserves_angular_momentum: ClassVar[bool] = False
+
+    def __post_init__(self):
+        if not self.mu >= 0:
+            raise ValueError(f"viscosity mu must be >= 0, got {self.mu!r}")
+
+    def dynamic_viscosity(self, h, c0, rho0, dim):
+        return self.mu
 
 
 @dataclass(frozen=True)

@@ -20,17 +20,12 @@ from solver.eos import LinearEOS, TaitEOS
 from solver.integrators import Derivatives, OdeState, RungeKutta4, SymplecticVerlet, integrator_from_name
 from solver.kernels import Kernel, WendlandC2
 from solver.neighbours import Box, cell_order, max_displacement, neighbour_list
+from solver import registry
 from solver.physics import (
-    ArtificialViscosity,
-    AntuonoDiffusion,
     CentralForce,
-    CorrectedLaplacianViscosity,
     DeltaPlusShifting,
     IteratedShifting,
     Gravity,
-    MolteniColagrossiDiffusion,
-    MonaghanGingoldViscosity,
-    MorrisViscosity,
     Scheme,
     scheme_from_name,
 )
@@ -186,6 +181,19 @@ def _check_threads(threads):
         raise ValueError(f"threads: expected an integer in [1, {limit}] (the Numba threads available), got {threads!r}")
 
 
+def _registered(kind: str, component) -> bool:
+    """Whether ``component`` is a registered component of ``kind`` (solver.registry)."""
+    try:
+        return registry.entry_of(component).kind == kind
+    except ValueError:
+        return False
+
+
+def _runs_correction_terms(viscosity) -> bool:
+    """Whether a viscosity needs the corrected loop's pre-pass (its registry entry says so)."""
+    return viscosity is not None and "correction_terms" in registry.entry_of(viscosity).prepasses
+
+
 class Simulation:
     """A weakly-compressible SPH run.
 
@@ -221,7 +229,7 @@ class Simulation:
     """
 
     def __init__(self, *, particles: Particles, box: Box, h: float, scheme="5", kernel: Kernel | None = None,
-                 eos=None, viscosity=None, diffusion=None, body_force=None, integrator="rk4",
+                 eos=None, viscosity=None, diffusion=None, body_force=None, integrator=RungeKutta4.name,
                  cfl=None, viscous_factor=0.125, force_factor=0.25, dt=None, mass_init="plain",
                  skin=None, density_band=(0.5, 1.5), threads=None, walls=None, shifting=None,
                  kernel_correction=None, momentum_projection=False):
@@ -256,14 +264,12 @@ class Simulation:
             raise ValueError("eos: an equation of state (LinearEOS or TaitEOS) is required")
         self.eos = eos
         self.integrator = integrator if not isinstance(integrator, str) else integrator_from_name(integrator)
-        if not isinstance(self.integrator, (RungeKutta4, SymplecticVerlet)):
+        if not _registered("integrator", self.integrator):
             raise ValueError(f"integrator: expected 'rk4' or 'symplectic', got {integrator!r}")
-        if viscosity is not None and not isinstance(
-                viscosity, (MonaghanGingoldViscosity, MorrisViscosity, ArtificialViscosity,
-                            CorrectedLaplacianViscosity)):
+        if viscosity is not None and not _registered("viscosity", viscosity):
             raise ValueError(f"viscosity: expected a viscosity component or None, got {viscosity!r}")
         if diffusion is not None:
-            if not isinstance(diffusion, (MolteniColagrossiDiffusion, AntuonoDiffusion)):
+            if not _registered("diffusion", diffusion):
                 raise ValueError(f"diffusion: expected a density-diffusion component or None, got {diffusion!r}")
             if not self.scheme.supports_diffusion:
                 raise ValueError(
@@ -308,7 +314,7 @@ class Simulation:
         self.body_force = body_force
         self.walls = walls
         self._ghost_sources = []
-        if shifting is not None and not isinstance(shifting, (DeltaPlusShifting, IteratedShifting)):
+        if shifting is not None and not _registered("shifting", shifting):
             raise ValueError(f"shifting: expected DeltaPlusShifting, IteratedShifting or None, got {shifting!r}")
         self.shifting = shifting
         if kernel_correction is None:
@@ -325,7 +331,7 @@ class Simulation:
             raise ValueError("momentum_projection: not with walls (the walls exchange momentum with the fluid)")
         self.momentum_projection = bool(momentum_projection)
         # the corrected loop (rhs_template.pair_forces_corrected) and its pre-pass
-        self._corrected_loop = self.scheme.corrected or isinstance(viscosity, CorrectedLaplacianViscosity)
+        self._corrected_loop = self.scheme.corrected or _runs_correction_terms(viscosity)
         self.dx = float(np.sqrt(np.mean(particles.volume)))
         self.cfl = float(cfl)
         self.viscous_factor = float(viscous_factor)
@@ -355,10 +361,10 @@ class Simulation:
         numba.set_num_threads(self.threads)
         self.mu = 0.0 if viscosity is None else viscosity.dynamic_viscosity(self.h, eos.c0, eos.rho0, 2)
         self._lagged_gradient = bool(diffusion is not None and getattr(diffusion, "lagged", False))
-        if self._lagged_gradient and (self.scheme.corrected or isinstance(viscosity, CorrectedLaplacianViscosity)):
+        if self._lagged_gradient and (self.scheme.corrected or _runs_correction_terms(viscosity)):
             raise ValueError("diffusion: the lagged Antuono gradient is built into the lecture schemes' force loop; "
                              "use 'antuono' with the corrected scheme")
-        self._deconvolve_laplacian = isinstance(viscosity, CorrectedLaplacianViscosity) and viscosity.order == 4 \
+        self._deconvolve_laplacian = _runs_correction_terms(viscosity) and viscosity.order == 4 \
             and self.mu > 0
         if walls is not None and getattr(shifting, "taylor_order", 1) == 2:
             raise ValueError("shifting: the second-order Taylor correction is for periodic or free sets, not with "
@@ -402,7 +408,7 @@ class Simulation:
         }
         if self._corrected_loop:  # the lecture's builds keep their bindings (and generated module)
             bindings["HAS_KERNEL_CORRECTION"] = self.kernel_correction
-            bindings["HAS_LAPLACIAN_CORRECTION"] = isinstance(visc, CorrectedLaplacianViscosity)
+            bindings["HAS_LAPLACIAN_CORRECTION"] = _runs_correction_terms(visc)
         self.bindings = bindings
         return specialise("solver.rhs_template", bindings)
 

@@ -9,16 +9,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from solver.integrators import INTEGRATORS
-from solver.kernels import KERNELS
-from solver.physics import ALL_SCHEMES, SCHEMES  # noqa: F401 (SCHEMES: the lecture's, re-exported)
+from solver import registry
+from solver.physics import SCHEMES  # noqa: F401 (the lecture's, re-exported)
 
-VISCOSITY_CHOICES = ("none", "mg", "morris", "artificial", "corrected")
-DIFFUSION_CHOICES = ("none", "molteni-colagrossi", "antuono", "antuono-lagged")
+# the component choices are the registry's (solver.registry: the one list of names)
+VISCOSITY_CHOICES = registry.choices("viscosity")
+DIFFUSION_CHOICES = registry.choices("diffusion")
 EOS_CHOICES = ("linear", "tait")
 MASS_INIT_CHOICES = ("plain", "volume-matrix")
-WALL_CHOICES = ("free-slip", "no-slip")
-SHIFTING_CHOICES = ("none", "delta-plus", "ipst")
+WALL_CHOICES = registry.choices("walls")
+SHIFTING_CHOICES = registry.choices("shifting")
 SWITCH_CHOICES = ("auto", "on", "off")  # corrected-scheme ingredients: auto = its default
 
 
@@ -89,18 +89,18 @@ class Option:
 # combination rules (cfl vs integrator, hdx vs kernel, ...) in RunConfig.validate.
 RUN_OPTIONS: tuple[Option, ...] = (
     Option("scheme", "5", str, "SPH scheme of docs/schemes.md, or 'corrected' (docs/corrected_scheme.md)",
-           choices=tuple(ALL_SCHEMES)),
+           choices=registry.choices("scheme")),
     Option("viscosity", "mg", str, "viscous term", choices=VISCOSITY_CHOICES),
     Option("laplacian_order", 2, int, "order of --viscosity corrected: 2, or 4 (its leading smoothing error "
            "removed by a second pass, docs/corrected_scheme.md)", choices=(2, 4)),
     Option("alpha", 0.1, float, "artificial-viscosity coefficient (with --viscosity artificial)", low=0.0, high=10.0),
-    Option("kernel", "wendland-c2", str, "smoothing kernel", choices=tuple(KERNELS)),
-    Option("integrator", "rk4", str, "time integrator", choices=tuple(INTEGRATORS)),
+    Option("kernel", "wendland-c2", str, "smoothing kernel", choices=registry.choices("kernel")),
+    Option("integrator", "rk4", str, "time integrator", choices=registry.choices("integrator")),
     Option("cfl", None, float, "acoustic CFL number, dt = cfl h / c0 (default 0.5 for rk4, 0.25 for symplectic)",
            low=0.0, high=2.0, low_open=True),
     Option("resolution", 50, int, "particles per unit length", low=4, high=4000),
     Option("hdx", 1.5, float, "smoothing length over particle spacing h/dx (at least the kernel's minimum: "
-           + ", ".join(f"{k} {v.min_hdx:g}" for k, v in KERNELS.items()) + ")",
+           + ", ".join(f"{k} {v.min_hdx:g}" for k, v in ((e.name, e.cls) for e in registry.kernels.values())) + ")",
            low=0.5, high=6.0),
     Option("t_end", None, float, "end time (default: the case's)", low=0.0, high=1e6, low_open=True),
     Option("n_outputs", 50, int, "number of output intervals", low=1, high=100000),
@@ -175,40 +175,46 @@ class RunConfig:
 
     def validate(self, case):
         o = self.options
-        kernel = KERNELS[o["kernel"]]
+        kernel = registry.kernels[o["kernel"]].cls
         if o["hdx"] < kernel.min_hdx:
             raise ConfigError(
                 f"--hdx: {o['hdx']:g} is below the minimum {kernel.min_hdx:g} for kernel {o['kernel']} "
                 f"(too few neighbours in the support)")
-        integ = INTEGRATORS[o["integrator"]]
+        integ = registry.integrators[o["integrator"]].cls
         if o["cfl"] is not None and o["cfl"] > integ.max_cfl:
             raise ConfigError(
                 f"--cfl: {o['cfl']:g} is above the stability bound {integ.max_cfl:g} of the "
                 f"{o['integrator']} integrator; must be in (0, {integ.max_cfl:g}]")
-        if o["diffusion"] != "none" and not ALL_SCHEMES[o["scheme"]].supports_diffusion:
+        scheme = registry.schemes[o["scheme"]].component
+        viscosity = None if o["viscosity"] == "none" else registry.viscosities[o["viscosity"]]
+        shifting = None if o["shifting"] == "none" else registry.shiftings[o["shifting"]]
+        if o["diffusion"] != "none" and not scheme.supports_diffusion:
             raise ConfigError(
                 f"--diffusion: {o['diffusion']} is defined for schemes 2 and 5 (continuity), "
                 f"not for scheme {o['scheme']}")
-        if o["scheme"] not in ALL_SCHEMES or not ALL_SCHEMES[o["scheme"]].corrected:
+        if not scheme.corrected:
             for name in ("kernel_correction", "momentum_projection"):
                 if o[name] == "on":
                     raise ConfigError(f"--{name.replace('_', '-')}: on applies to the corrected scheme only, "
                                       f"not scheme {o['scheme']}")
-        if o["laplacian_order"] != 2 and o["viscosity"] != "corrected":
-            raise ConfigError("--laplacian-order: 4 applies to --viscosity corrected only")
-        if o["shift_tolerance"] > 0 and o["shifting"] != "ipst":
-            raise ConfigError("--shift-tolerance: applies to --shifting ipst only")
-        if o["shift_taylor_order"] != 1 and o["shifting"] != "ipst":
-            raise ConfigError("--shift-taylor-order: applies to --shifting ipst only")
-        if o["shift_every"] != 1 and o["shifting"] != "ipst":
-            raise ConfigError("--shift-every: applies to --shifting ipst only")
-        if o["shift_correction"] == "on" and o["shifting"] == "none":
-            raise ConfigError("--shift-correction: on needs --shifting delta-plus or ipst")
+        # an option applies to the components whose registry entry takes it
+        if o["laplacian_order"] != 2 and not _takes(viscosity, "laplacian_order"):
+            raise ConfigError(f"--laplacian-order: 4 applies to --viscosity {_takers('viscosity', 'laplacian_order')} only")
+        if o["shift_tolerance"] > 0 and not _takes(shifting, "shift_tolerance"):
+            raise ConfigError(f"--shift-tolerance: applies to --shifting {_takers('shifting', 'shift_tolerance')} only")
+        if o["shift_taylor_order"] != 1 and not _takes(shifting, "shift_taylor_order"):
+            raise ConfigError(f"--shift-taylor-order: applies to --shifting {_takers('shifting', 'shift_taylor_order')} only")
+        if o["shift_every"] != 1 and not _takes(shifting, "shift_every"):
+            raise ConfigError(f"--shift-every: applies to --shifting {_takers('shifting', 'shift_every')} only")
+        if o["shift_correction"] == "on" and shifting is None:
+            raise ConfigError(f"--shift-correction: on needs --shifting {' or '.join(registry.shiftings)}")
         if o["mass_init"] == "volume-matrix" and o["scheme"] != "1":
             raise ConfigError("--mass-init: volume-matrix applies to scheme 1 only")
-        if o["diffusion"] == "antuono-lagged" and (ALL_SCHEMES[o["scheme"]].corrected or o["viscosity"] == "corrected"):
-            raise ConfigError("--diffusion: antuono-lagged is built into the lecture schemes' force loop, not with the "
-                              "corrected scheme or --viscosity corrected; use antuono")
+        lagged = o["diffusion"] != "none" and getattr(registry.diffusions[o["diffusion"]].cls, "lagged", False)
+        if lagged and (scheme.corrected or (viscosity is not None and "correction_terms" in viscosity.prepasses)):
+            unlagged = [e.name for e in registry.diffusions.values() if e.prepasses]
+            raise ConfigError(f"--diffusion: {o['diffusion']} is built into the lecture schemes' force loop, not with "
+                              f"the corrected scheme or --viscosity {o['viscosity']}; use {' or '.join(unlagged)}")
         if o["background_pressure"] > 0 and case.has_free_surface:
             raise ConfigError(
                 f"--background-pressure: must be 0 for case {case.name}, which has a free surface "
@@ -217,7 +223,7 @@ class RunConfig:
 
     def resolved(self) -> dict:
         """Every option with its final value (the dataset's provenance)."""
-        integ = INTEGRATORS[self.options["integrator"]]
+        integ = registry.integrators[self.options["integrator"]].cls
         d = dict(self.options)
         if d["cfl"] is None:
             d["cfl"] = integ.default_cfl
@@ -226,6 +232,16 @@ class RunConfig:
     def replace(self, case, **changes) -> "RunConfig":
         merged = {**self.options, **self.case_params, **changes}
         return RunConfig.build(case, **merged)
+
+
+def _takes(entry, option: str) -> bool:
+    """Whether a chosen component (registry entry or None) takes run option ``option``."""
+    return entry is not None and option in entry.options.values()
+
+
+def _takers(kind: str, option: str) -> str:
+    """The names of the components of ``kind`` that take ``option`` (for error messages)."""
+    return " or ".join(e.name for e in registry.KINDS[kind].values() if option in e.options.values())
 
 
 # --------------------------------------------------------------------------------------------
@@ -274,7 +290,8 @@ RESERVED_CLI_NAMES = ("case", "out", "quiet", "help", "h", "checkpoint", "resume
 # (``--allow-large`` or SPHVERIFY_ALLOW_LARGE=1).
 # explicit viscous models that act through the case's physical viscosity mu: with mu = 0 they
 # are no-ops a user would not have asked for (mg, the default, is left alone)
-PHYSICAL_VISCOSITY_MODELS = ("morris", "corrected")
+PHYSICAL_VISCOSITY_MODELS = tuple(n for n, e in registry.viscosities.items()
+                                  if e.is_physical_viscosity and n != RUN_OPTION_BY_NAME["viscosity"].default)
 MAX_PARTICLES = 4_000_000
 MAX_STEPS = 1_000_000
 MAX_HOURS = 24.0  # estimated wall time on one thread
@@ -373,7 +390,8 @@ def _probe(case, config: "RunConfig"):
         pos = setup.particles.pos
         rmax = float(np.max(np.hypot(pos[:, 0], pos[:, 1])))
         force = setup.body_force.magnitude(rmax) if setup.body_force is not None else 0.0
-        nu = setup.viscosity_mu / setup.rho0 if config.viscosity in ("mg", "morris") else 0.0
+        # every material viscosity (registry trait) sets the viscous time-step limit
+        nu = setup.viscosity_mu / setup.rho0 if registry.is_physical_viscosity(config.viscosity) else 0.0
         _PROBES[key] = (len(pos) / res**2, setup.h * res, float(setup.c0), float(nu), float(force), rmax,
                         float(setup.viscosity_mu), bool(setup.walls))
     return _PROBES[key]
@@ -386,8 +404,8 @@ def estimate_cost(case, config: "RunConfig") -> RunCost:
     res = int(config.resolution)
     n = int(math.ceil(per_res2 * res * res))
     h = h_res / res
-    kernel = KERNELS[config.kernel]
-    integ = INTEGRATORS[config.integrator]
+    kernel = registry.kernels[config.kernel].cls
+    integ = registry.integrators[config.integrator].cls
     cfl = config.cfl if config.cfl is not None else integ.default_cfl
     dts = [cfl * h / c0] if c0 > 0 else []
     if nu > 0:
@@ -401,7 +419,7 @@ def estimate_cost(case, config: "RunConfig") -> RunCost:
     reach = (kernel.support + (0.5 if config.skin is None else config.skin)) * config.hdx
     width = int(1.25 * math.pi * reach * reach) + 8
     memory = n * (BYTES_BASE + BYTES_PER_SLOT * width)
-    rhs = 4 if config.integrator == "rk4" else 2
+    rhs = integ.rhs_per_step
     hours = n * steps * rhs * width * US_PER_SLOT_PER_RHS * 1e-6 / 3600.0
     return RunCost(particles=n, neighbour_width=width, memory_bytes=int(memory), dt=float(dt), steps=int(steps),
                    hours=float(hours))
@@ -417,7 +435,7 @@ def check_with_walls(case, config: "RunConfig", has_walls: bool, prefix: str = "
                ("momentum_projection", "on", config.momentum_projection == "on",
                 "the walls exchange momentum with the fluid"),
                ("shift_taylor_order", "2", config.shift_taylor_order == 2, "the Hessian pass has no ghost values"),
-               ("laplacian_order", "4", config.viscosity == "corrected" and config.laplacian_order == 4,
+               ("laplacian_order", "4", config.laplacian_order == 4,  # validate: only its taker has 4
                 "its second pass would need a wall condition for lap u")]
     for name, value, bad, why in refused:
         if bad:

@@ -1,6 +1,7 @@
 """Run one case with one configuration and return an xarray Dataset with provenance."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 
@@ -8,20 +9,12 @@ import numpy as np
 import xarray as xr
 
 from solver import (
-    AntuonoDiffusion,
-    LaggedAntuonoDiffusion,
-    CorrectedLaplacianViscosity,
-    DeltaPlusShifting,
-    IteratedShifting,
-    ArtificialViscosity,
     LinearEOS,
-    MolteniColagrossiDiffusion,
-    MonaghanGingoldViscosity,
-    MorrisViscosity,
     Simulation,
     SimulationUnstable,
     TaitEOS,
     kernel_from_name,
+    registry,
 )
 from solver.walls import MirrorWalls
 from sphverify.cases.base import Case, checked_values
@@ -80,9 +73,13 @@ def non_finite_metrics(ds) -> list[str]:
 
 
 def _scheme_is_corrected(name) -> bool:
-    from solver.physics import scheme_from_name
+    return registry.schemes[name].component.corrected
 
-    return scheme_from_name(name).corrected
+
+def _component(kind, name, config, **extra):
+    """The solver component ``--<kind> name`` (None for "none") from its registry entry: the
+    run options it declares plus ``extra``."""
+    return None if name == "none" else registry.entry(kind, name).from_options(config, **extra)
 
 
 SNAPSHOT_ATTRS = {"x": ("particle x", "length"), "y": ("particle y", "length"), "u": ("velocity u", "speed"),
@@ -114,26 +111,17 @@ def build_simulation(case: Case, config: RunConfig) -> Simulation:
     setup = take_probe_setup(case, config) or checked_setup(case, config)
     eos_cls = LinearEOS if config.eos == "linear" else TaitEOS
     eos = eos_cls(c0=setup.c0, rho0=setup.rho0, background_pressure=config.background_pressure)
-    viscosity = {
-        "none": None,
-        "mg": MonaghanGingoldViscosity(mu=setup.viscosity_mu),
-        "morris": MorrisViscosity(mu=setup.viscosity_mu),
-        "artificial": ArtificialViscosity(alpha=config.alpha),
-        "corrected": CorrectedLaplacianViscosity(mu=setup.viscosity_mu, order=config.laplacian_order),
-    }[config.viscosity]
-    diffusion = {
-        "none": None,
-        "molteni-colagrossi": MolteniColagrossiDiffusion(delta=config.delta),
-        "antuono": AntuonoDiffusion(delta=config.delta),
-        "antuono-lagged": LaggedAntuonoDiffusion(delta=config.delta),
-    }[config.diffusion]
+    # a material viscosity takes the case's mu; the others only their declared options
+    mu = {"mu": setup.viscosity_mu} if registry.is_physical_viscosity(config.viscosity) else {}
+    viscosity = _component("viscosity", config.viscosity, config, **mu)
+    diffusion = _component("diffusion", config.diffusion, config)
     walls = MirrorWalls(tuple(setup.walls), kind=config.walls) if setup.walls else None
     # corrected-scheme ingredients (docs/corrected_scheme.md): "auto" is each one's default
-    correct = {"on": True, "off": False, "auto": config.shifting == "ipst"}[config.shift_correction]
-    shifting = {"none": None, "delta-plus": DeltaPlusShifting(correct=correct),
-                "ipst": IteratedShifting(iterations=config.shift_iterations, correct=correct,
-                                                  tolerance=config.shift_tolerance, every=config.shift_every,
-                                                  taylor_order=config.shift_taylor_order)}[config.shifting]
+    # "auto": the shifting's own default (on for ipst, off for delta-plus)
+    auto = config.shifting != "none" and \
+        {f.name: f.default for f in dataclasses.fields(registry.shiftings[config.shifting].cls)}["correct"]
+    correct = {"on": True, "off": False, "auto": auto}[config.shift_correction]
+    shifting = _component("shifting", config.shifting, config, correct=correct)
     corrected = _scheme_is_corrected(config.scheme)
     kernel_correction = {"on": True, "off": False, "auto": corrected}[config.kernel_correction]
     projection = {"on": True, "off": False,

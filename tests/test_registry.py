@@ -86,7 +86,7 @@ def _string_constants(path):
 
 
 # Modules not yet reading the registry (their wiring follows): see the closing note of this change.
-NOT_YET_WIRED = {"simulation.py"}
+NOT_YET_WIRED: set = set()
 
 
 def test_no_solver_module_spells_a_component_name():
@@ -141,3 +141,67 @@ def test_pair_loop_generator_refuses_a_malformed_neighbour_loop():
         pairloop.expand("def f(i):\n    for j, dx in pairs_within_support(i, pos):\n        pass\n", {})
     with pytest.raises(ValueError, match="body_of\\(missing\\): no such function"):
         pairloop.expand("def f(i):\n    body_of(missing)\n", {})
+
+
+def _dispatches_on_a_name(tree, names):
+    """Where a module *dispatches on* or *lists* component names: a comparison with one
+    (``viscosity in ("mg", "morris")``), a dict key, a subscript by one, or a literal tuple/list/
+    set of two or more. A single name used as a value (an option's default, a benchmark's chosen
+    configuration) selects a configuration; it is no copy of the registry and may drift nowhere."""
+    def is_name(n):
+        return isinstance(n, ast.Constant) and isinstance(n.value, str) and n.value in names
+
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Compare):
+            out.update((x.lineno, x.value) for c in (node.left, *node.comparators) for x in ast.walk(c) if is_name(x))
+        elif isinstance(node, ast.Dict):
+            out.update((k.lineno, k.value) for k in node.keys if k is not None and is_name(k))
+        elif isinstance(node, (ast.Tuple, ast.List, ast.Set)):
+            listed = [e for e in node.elts if is_name(e)]
+            if len(listed) >= 2:
+                out.update((e.lineno, e.value) for e in listed)
+        elif isinstance(node, ast.Subscript) and is_name(node.slice):
+            out.add((node.slice.lineno, node.slice.value))
+    return sorted(out)
+
+
+# sphverify modules allowed to name components in a comparison, key or list, and why
+# (CLI choices, validation, cost estimates, runner and cases read the registry)
+SPHVERIFY_NAME_EXCEPTIONS = {
+    # its claims select the study's rows by viscosity/kernel; rebuilt by another change (known)
+    "consistency/claims.py": "claims select the study's rows by name",
+    # MG and Morris have a fused closed-form operator loop there; every other viscosity goes
+    # through its registry pair function (operators.viscous_operator_arrays)
+    "consistency/operators.py": "the fused MG/Morris operator loop",
+    "consistency/study.py": "MG's lattice dissipation limit has its own formula (r.E.r term)",
+    "consistency/sets.py": "OPERATORS: each study row's continuum limit (the claim's theory)",
+    # benchmarks time chosen configurations against each other (the ratio is the figure)
+    "bench_goals.py": "the diffusion-cost ratio times antuono against antuono-lagged",
+    "stability.py": "the quick stability sweep's chosen integrators",
+}
+
+
+def test_no_sphverify_module_dispatches_on_a_component_name():
+    names = {n for kind in (registry.kernels, registry.viscosities, registry.diffusions, registry.shiftings,
+                            registry.walls, registry.integrators) for n in kind}
+    root = SOLVER.parent / "sphverify"
+    found, excepted = [], set()
+    for path in sorted(root.rglob("*.py")):
+        rel = path.relative_to(root).as_posix()
+        hits = _dispatches_on_a_name(ast.parse(path.read_text()), names)
+        if rel in SPHVERIFY_NAME_EXCEPTIONS:
+            if hits:
+                excepted.add(rel)
+            continue
+        found += [(rel, line, s) for line, s in hits]
+    assert not found, found
+    # an exception nothing needs any more is removed, not kept
+    assert excepted == set(SPHVERIFY_NAME_EXCEPTIONS), set(SPHVERIFY_NAME_EXCEPTIONS) - excepted
+
+
+def test_cli_lists_every_registered_viscosity():
+    from sphverify.config import RUN_OPTION_BY_NAME
+
+    assert RUN_OPTION_BY_NAME["viscosity"].choices == registry.choices("viscosity")
+    assert "espanol-revenga" in RUN_OPTION_BY_NAME["viscosity"].choices

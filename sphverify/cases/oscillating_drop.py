@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from solver import Box, CentralForce, Particles
+from solver import Box, CentralForce, Particles, registry
 from sphverify.cases.base import scales, Case, initial_density, Setup, lattice, perturb
 from sphverify.config import ConfigError, Option
 from sphverify.verdicts import Expectation
@@ -146,8 +146,8 @@ class OscillatingDrop(Case):
 
     @staticmethod
     def is_viscous(config) -> bool:
-        """The viscous model is the reference with a physical viscous term (MG, Morris)."""
-        return config.viscosity in ("mg", "morris")
+        """The viscous model is the reference with a material viscous term (registry trait)."""
+        return registry.is_physical_viscosity(config.viscosity)
 
     def nu(self, config) -> float:
         return config.omega * self.radius**2 / config.re

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 import numpy as np
+from solver import registry
 from solver.neighbours import Box
 
 
@@ -35,7 +36,8 @@ NORMS = ("l2", "linf")
 
 # the viscous terms of the study (solver.registry names); beyond MG and Morris (one fused loop)
 # each is evaluated by its own registry pair function (operators.viscous_operator_arrays)
-VISCOSITIES = ("mg", "morris", "espanol-revenga")
+# (every material viscosity without a pre-pass: the corrected Laplacian has its own study)
+VISCOSITIES = tuple(n for n, e in registry.viscosities.items() if e.is_physical_viscosity and not e.prepasses)
 
 
 @dataclass
