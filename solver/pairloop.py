@@ -203,6 +203,28 @@ def pair_terms(sim, vel=None, p=None, rho=None, grad_rho=None) -> PairTerms:
     return PairTerms(acc, dq, pv, pd, grad_next)
 
 
+def correction_terms(sim, vel=None) -> tuple:
+    """The corrected scheme's pre-pass on the current state of ``sim`` (velocity replaced when
+    given): ``(L_i, G_i, tr N_i)``, the kernel-gradient correction matrices, the corrected
+    velocity gradients and the Laplacian normalisation (docs/corrected_scheme.md)."""
+    pos, vel0, _, vol = sim.pair_inputs(sim.state)[:4]
+    vel = vel0 if vel is None else vel
+    n = sim.n
+    corr, grad_u, lap_norm = np.empty((n, 2, 2)), np.empty((n, 2, 2)), np.empty(n)
+    sim.rhs.correction_terms(pos, vel, vol, sim.nbr, sim.count, sim.lengths, sim.par, n, corr, grad_u, lap_norm)
+    return corr, grad_u, lap_norm
+
+
+def renormalised_gradient(sim, rho=None) -> np.ndarray:
+    """Antuono's renormalised density gradient (the ``antuono`` diffusion's pre-pass) on the
+    current state of ``sim`` (density replaced when given)."""
+    pos, _, rho0, vol = sim.pair_inputs(sim.state)[:4]
+    rho = rho0 if rho is None else rho
+    out = np.empty((sim.n, 2))
+    sim.rhs.renormalised_gradient(pos, rho, vol, sim.nbr, sim.count, sim.lengths, sim.par, sim.n, out)
+    return out
+
+
 def kernel_sums(sim, weight, pos=None) -> np.ndarray:
     """``sum_j weight_j W_ij`` (``i`` included) at the fluid particles of ``sim``, at its
     positions or at ``pos`` (the neighbour list is rebuilt there): the density summation with

@@ -13,6 +13,7 @@ import pytest
 
 from solver import (CorrectedLaplacianViscosity, DeltaPlusShifting, IteratedShifting, LinearEOS, Particles,
                     Simulation, WendlandC2)
+from solver import pairloop
 from solver.physics import ALL_SCHEMES, SCHEMES
 from sphverify import consistency as cs
 from sphverify.config import ConfigError, RunConfig
@@ -57,17 +58,11 @@ def _operators(sim, f, u):
 
 
 def _rhs(sim, vel=None, p=None):
-    """The corrected right-hand side (pre-pass and pair loop) on the state, inputs replaced."""
-    pos, vel0, rho, vol, mass, p0, g = sim.pair_inputs(sim.state)
-    vel = vel0 if vel is None else vel
-    p = p0 if p is None else p
-    n, R = sim.n, sim.rhs
-    corr, grad_u, lap_norm = np.empty((n, 2, 2)), np.empty((n, 2, 2)), np.empty(n)
-    R.correction_terms(pos, vel, vol, sim.nbr, sim.count, sim.lengths, sim.par, n, corr, grad_u, lap_norm)
-    acc, dq = np.zeros((n, 2)), np.zeros(n)
-    R.pair_forces_corrected(pos, vel, rho, vol, mass, p, g, corr, grad_u, lap_norm, sim.nbr, sim.count,
-                            sim.lengths, sim.par, n, acc, dq, np.zeros(n), np.zeros(n))
-    return acc, dq, corr, grad_u
+    """The corrected right-hand side (pre-pass and pair loop) on the state, inputs replaced,
+    through the solver's public helpers (solver.pairloop)."""
+    terms = pairloop.pair_terms(sim, vel=vel, p=p)
+    corr, grad_u, _ = pairloop.correction_terms(sim, vel=vel)
+    return terms.acc, terms.dq, corr, grad_u
 
 
 def _close(a, b, rtol=RTOL):

@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -396,15 +397,36 @@ def test_run_checkpoint_and_resume_reproduce_the_run(tmp_path, capsys):
 # sweep processes
 
 
-def _slow_study(tmp_path):
-    study = tmp_path / "slow.toml"
-    # two runs that end at once and one that runs for minutes (killed by the test): 425,000
-    # RK4 steps of 256 particles (t_end 200 ended in ~20 s once the neighbour upkeep got cheaper);
-    # without the weakly-compressible reference, whose 4e6 steps to t = 2000 the cost check refuses
-    study.write_text('case = "taylor-green"\nname = "slow"\n[fixed]\nresolution = 16\nn_outputs = 2\n'
+def _held_study(tmp_path):
+    """Two runs that end at once and one held until the test releases it: its case's metrics
+    wait, from the first output after t = 0, for a file the test creates (deterministic: the
+    held run is running whenever the test signals the sweep, however fast the machine)."""
+    release = tmp_path / "release"
+    (tmp_path / "held_case.py").write_text(textwrap.dedent(f"""
+        import pathlib
+        import time
+
+        from sphverify.cases.taylor_green import TaylorGreen
+
+        RELEASE = pathlib.Path({str(release)!r})
+
+
+        class Held(TaylorGreen):
+            name = "held-tg"
+
+            def metrics(self, sim, t, config):
+                while config.t_end > 0.035 and t > 0 and not RELEASE.exists():
+                    time.sleep(0.05)
+                return super().metrics(sim, t, config)
+
+
+        CASE = Held()
+        """))
+    study = tmp_path / "held.toml"
+    study.write_text('case = "held_case.py"\nname = "held"\n[fixed]\nresolution = 16\nn_outputs = 2\n'
                      'reference = "none"\n'
-                     '[sweep]\nt_end = [0.02, 0.03, 2000.0]\n')
-    return study
+                     '[sweep]\nt_end = [0.02, 0.03, 0.04]\n')
+    return study, release
 
 
 def _children(pid):
@@ -421,14 +443,15 @@ def _start_sweep(tmp_path):
     # SIGINT at its default in the sweep: a test suite started in the background of a
     # non-interactive shell (`make test &`) inherits it ignored, as POSIX shells do for
     # background jobs, and the sweep would rightly keep ignoring it
-    p = subprocess.Popen([*SPHV, "sweep", str(_slow_study(tmp_path)), "--jobs", "2", "--output", str(out),
+    study, release = _held_study(tmp_path)
+    p = subprocess.Popen([*SPHV, "sweep", str(study), "--jobs", "2", "--output", str(out),
                           "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while time.time() < deadline and len(list((out / "runs").glob("*.nc"))) < 2:
         time.sleep(0.2)
     assert len(list((out / "runs").glob("*.nc"))) == 2, p.stderr.read() if p.poll() is not None else "timeout"
-    return p, out
+    return p, out, release
 
 
 def _wait_gone(procs, seconds=10):
@@ -440,7 +463,7 @@ def _wait_gone(procs, seconds=10):
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])  # SIGTERM: as SIGINT (test above)
 def test_sweep_workers_die_with_the_parent_and_finished_runs_are_kept(tmp_path, sig):
-    p, out = _start_sweep(tmp_path)
+    p, out, release = _start_sweep(tmp_path)
     workers = [c for c in _children(p.pid) if "python" in c.name().lower()]
     assert workers
     p.send_signal(sig)
@@ -448,6 +471,7 @@ def test_sweep_workers_die_with_the_parent_and_finished_runs_are_kept(tmp_path, 
     try:
         assert not _wait_gone(workers), "a sweep worker outlived its parent"
     finally:
+        release.touch()  # a held run that survived would end now
         for w in workers:
             with __import__("contextlib").suppress(Exception):
                 w.kill()

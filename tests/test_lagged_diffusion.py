@@ -3,6 +3,7 @@ gradient the force loop accumulates is the pre-pass's gradient of the same state
 with it stays close to the exact-gradient run."""
 import numpy as np
 
+from solver import pairloop
 from sphverify.cases import load_case
 from sphverify.config import RunConfig
 from sphverify.runner import build_simulation
@@ -21,9 +22,7 @@ def test_the_force_loop_accumulates_the_pre_pass_gradient():
         sim.step()
     sim.derivatives(sim.state)  # leaves the gradient of this state in _grad_rho_lagged
     lagged = sim._grad_rho_lagged.copy()
-    pos, _, rho, vol = sim.pair_inputs(sim.state)[:4]
-    exact = np.empty((sim.n, 2))
-    sim.rhs.renormalised_gradient(pos, rho, vol, sim.nbr, sim.count, sim.lengths, sim.par, sim.n, exact)
+    exact = pairloop.renormalised_gradient(sim)
     # the same sums in another association order: round-off (1e-12 of the gradient's scale)
     np.testing.assert_allclose(lagged, exact, rtol=0, atol=1e-12 * np.abs(exact).max())
 

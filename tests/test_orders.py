@@ -56,7 +56,7 @@ def test_hydrostatic_pressure_floor_is_compressibility():
     assert e[0.1] < 0.01  # the lecture's claim: Antuono holds the state (the case's expectation)
 
 
-@pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "measured 2026-12-16: the inviscid drop's period error stays at 0.4-0.8 % over resolutions 8-28 "
     "(scheme 5 + MC, symplectic, Ma 0.1) and is unchanged at Ma 0.05 (0.61 %): neither O(h) nor "
     "O(Ma^2); the source of the floor is not identified"))

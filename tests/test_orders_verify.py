@@ -24,7 +24,7 @@ def taylor_green_paths(tmp_path_factory):
     return convergence_from_study(result.combined).set_index("path")
 
 
-@pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "measured 2026-12-16 (res 16/24/32/48/64, t = 1): L1 0.056 / 0.031 / 0.021 / 0.018 / 0.018 along "
     "h ~ dx^0.75, order 0.85: a floor of 0.018 from res 32 that neither dt/2 (< 1 %) nor the path removes"))
 def test_taylor_green_converges_along_h_dx075_at_production_resolution(taylor_green_paths):
@@ -32,7 +32,7 @@ def test_taylor_green_converges_along_h_dx075_at_production_resolution(taylor_gr
     assert taylor_green_paths.loc["h ~ dx^0.75", "verdict"] == PASS
 
 
-@pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "measured 2026-12-16: L1 0.056 / 0.029 / 0.022 / 0.012 / 0.0098 at fixed h/dx 2, order 1.28 < 1.3"))
 def test_taylor_green_converges_at_fixed_hdx2(taylor_green_paths):
     """Quinlan et al. 2006: O(h^2) at fixed h/dx until the dx/h floor; 1.5 - 0.2 asked here."""
@@ -45,7 +45,7 @@ def test_taylor_green_paths_have_a_computed_verdict(taylor_green_paths):
     assert (taylor_green_paths["n_used"] == 5).all()
 
 
-@pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "measured 2026-12-16: period error 0.54 / 0.57 / 0.57 / 0.52 % at res 10 / 14 / 20 / 28 (scheme 5 + MC, "
     "symplectic, Ma 0.1) and 0.61 % at Ma 0.05: a floor of unknown origin"))
 def test_inviscid_drop_period_converges_at_production_resolution():
@@ -83,7 +83,7 @@ def corrected_scheme_path():
     return res, runs
 
 
-@pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "measured 2026-12-16 (t = 1, Ma 0.1): discretisation error 0.00404 / 0.00072 / 0.00042 / 0.00034 at res "
     "25 / 35 / 50 / 100, order 1.60 < 1.8: after the lattice reconnection at t ~ 0.2 the error stays at "
     "3-6e-4 at res 100 (acoustic dispersion of the corrected gradient, -0.24 (kh)^2; docs/corrected_scheme.md §6)"))

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
+from solver import pairloop
 from sphverify.config import ConfigError
 from sphverify.io import read_dataset
 from sphverify.workprecision import (
     QUICK,
     _minimal_args,
     _taylor_green_sim,
-    _template_loop_call,
     cheapest_for_target,
     cli_main,
     minimal_scheme5_pair_forces,
@@ -103,7 +103,8 @@ def test_hand_stripped_loops_compute_what_the_compiled_out_build_computes():
     sim = _taylor_green_sim(20, 1.3)
     sim.state.pos[:] += np.random.default_rng(0).uniform(-0.1, 0.1, sim.state.pos.shape) / 20
     sim.state.q[:] *= 1 + 1e-3 * np.random.default_rng(1).standard_normal(sim.n)
-    acc, dq = (a.copy() for a in _template_loop_call(sim)())
+    terms = pairloop.pair_terms(sim)  # the build's compiled pair loop, through its public helper
+    acc, dq = terms.acc, terms.dq
     assert np.abs(dq).max() > 0 and np.abs(acc).max() > 0
     for loop in (minimal_scheme5_pair_forces, minimal_scheme5_pair_forces_kernel_guard):
         args = _minimal_args(sim)
