@@ -106,9 +106,9 @@ report: $(STAMP)
 ## use into .cache/peer/venv; cost per pair, particle-steps/s; work-precision with Pareto front;
 ## cost of switched-off physics); writes reports/bench/ and reports/workprecision/
 bench: $(STAMP)
-	$(PY) -m sphverify.bench_goals --out reports/bench/goals.nc
-	$(PY) -m sphverify.peer --nx 30 40 50 60 --out reports/bench/peer.nc --overwrite
-	$(PY) -m sphverify.bench --out reports/bench/solver_bench.nc
+	$(PY) -m sphverify.bench.goals --out reports/bench/goals.nc
+	$(PY) -m sphverify.bench.peer --nx 30 40 50 60 --out reports/bench/peer.nc --overwrite
+	$(PY) -m sphverify.bench.throughput --out reports/bench/solver_bench.nc
 	$(SPHV) workprecision --overwrite --out reports/workprecision/wp.nc --figure reports/workprecision/wp.png \
 		--physics-cost reports/workprecision/physics_cost.nc
 

@@ -1,4 +1,4 @@
-"""Template of the disabled-physics benchmark's control loop (``sphverify.workprecision``).
+"""Template of the disabled-physics benchmark's control loop (``sphverify.bench.workprecision``).
 
 The scheme-5 pair loop with nothing but what scheme 5 without viscosity, diffusion, walls and
 body force needs: ``acc_i = sum_j c_ij grad_i W_ij`` and ``dq_i = sum_j e_ij u_ij . grad_i W_ij``

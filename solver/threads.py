@@ -16,7 +16,7 @@ machine whose other work already fills a core does not start a second thread. Th
 count never changes a run's numbers (the pair loops are gathers: each particle's sums are
 accumulated by one thread in a fixed order; tested bit for bit), only its wall time.
 
-Measured on the 2-core development machine (``python -m sphverify.bench --crossover``;
+Measured on the 2-core development machine (``python -m sphverify.bench.throughput --crossover``;
 Taylor-Green, scheme 5 + MG, RK4, h/dx 1.5; median wall time of one step, 1 vs 2 threads,
 timed round-robin; 1-min load average 1.8-2.3, this process included):
 

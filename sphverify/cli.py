@@ -312,7 +312,7 @@ COMMANDS = {"run": cmd_run, "cases": cmd_cases}
 # matplotlib, scipy or dask): name -> module with ``cli_main(argv)`` or ``add_cli(subparsers)``
 EXTRA_COMMANDS = {"sweep": "sphverify.sweep", "check": "sphverify.check", "convergence": "sphverify.convergence",
                   "consistency": "sphverify.consistency", "stability": "sphverify.stability",
-                  "workprecision": "sphverify.workprecision", "report": "sphverify.report",
+                  "workprecision": "sphverify.bench.workprecision", "report": "sphverify.report",
                   # another code's particles judged by a case's metrics (docs/external_codes.md)
                   "score": "sphverify.external.score"}
 
@@ -560,7 +560,7 @@ def _main(argv):
 
 
 def guarded_main(fn, argv=None) -> int:
-    """A module entry point (``python -m sphverify.bench_goals ...``) with the command line's
+    """A module entry point (``python -m sphverify.bench.goals ...``) with the command line's
     rules: no abbreviations, errors by meaning (one line and exit 2 for bad input)."""
     from sphverify.progress import clear_kept
 

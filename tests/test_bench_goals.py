@@ -1,7 +1,7 @@
 """The performance goals table gives a verdict per goal (no timing here: the verdict logic only)."""
 import math
 
-from sphverify.bench_goals import goal_verdict
+from sphverify.bench.goals import goal_verdict
 
 
 def test_goal_verdicts_at_and_around_their_bounds():

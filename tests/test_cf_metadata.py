@@ -123,7 +123,7 @@ def test_stability_dataset_is_cf(tmp_path):
 
 
 def test_workprecision_datasets_are_cf(tmp_path):
-    from sphverify.workprecision import disabled_physics_cost, run_workprecision
+    from sphverify.bench.workprecision import disabled_physics_cost, run_workprecision
 
     ds = run_workprecision(cases=("taylor-green",), schemes=("5",), resolutions={"taylor-green": (12,)},
                            hdxs=(1.5,), options=dict(viscosity="mg", integrator="rk4", diffusion="none"),
@@ -134,7 +134,7 @@ def test_workprecision_datasets_are_cf(tmp_path):
 
 
 def test_bench_datasets_are_cf(tmp_path, monkeypatch):
-    from sphverify import bench, bench_goals
+    from sphverify.bench import goals as bench_goals, throughput as bench
 
     assert_cf(write_dataset(bench.run_benchmark(resolutions=(12,), hdxs=(1.5,), threads=(1,), repeats=1),
                             tmp_path / "bench.nc"))
@@ -152,7 +152,7 @@ def test_bench_datasets_are_cf(tmp_path, monkeypatch):
 
 
 def test_peer_comparison_variables_get_units():
-    # the PySPH comparison (sphverify.peer) needs PySPH to run, so its dataset's variable names are
+    # the PySPH comparison (sphverify.bench.peer) needs PySPH to run, so its dataset's variable names are
     # checked against the unit rules directly: every one gets a unit (none would fail the CF check)
     from sphverify.cf import default_units
 

@@ -258,11 +258,11 @@ WRITERS = [
      "study/runs/taylor-green__resolution-16.nc"),
     ("sweep convergence table", ["sweep", "TMP/tiny.toml", "--dry-run", "--output", "TMP/study"],
      "study/convergence.csv"),
-    ("bench", ["sphverify.bench", "--threads", "1", "--out", "F"], "notes.nc"),
-    ("bench crossover", ["sphverify.bench", "--threads", "1", "--crossover", "F"], "notes.nc"),
-    ("bench_goals", ["sphverify.bench_goals", "--out", "F", "--resolution", "16", "--thread-resolution", "16"],
+    ("bench", ["sphverify.bench.throughput", "--threads", "1", "--out", "F"], "notes.nc"),
+    ("bench crossover", ["sphverify.bench.throughput", "--threads", "1", "--crossover", "F"], "notes.nc"),
+    ("bench_goals", ["sphverify.bench.goals", "--out", "F", "--resolution", "16", "--thread-resolution", "16"],
      "notes.nc"),
-    ("peer", ["sphverify.peer", "--out", "F", "--skip-warm"], "notes.nc"),
+    ("peer", ["sphverify.bench.peer", "--out", "F", "--skip-warm"], "notes.nc"),
 ]
 
 
@@ -286,7 +286,7 @@ def test_every_writer_refuses_a_foreign_file_before_work(tmp_path, monkeypatch, 
     capsys.readouterr()
     if args[0].startswith("sphverify."):
         module = importlib.import_module(args[0])
-        code = module.main(args[1:]) if args[0] == "sphverify.peer" else cli.guarded_main(module.main, args[1:])
+        code = module.main(args[1:]) if args[0] == "sphverify.bench.peer" else cli.guarded_main(module.main, args[1:])
     else:
         code = cli.main(args)
     err = capsys.readouterr().err
@@ -619,7 +619,7 @@ def test_intact_study_is_read(tiny_study, monkeypatch, capsys):
     (["--resolution", "4000"], "--resolution: 4000 is out of range [16, 400]"),
 ])
 def test_bench_goals_checks_its_options_before_the_benchmark(tmp_path, capsys, argv, fragment):
-    from sphverify import bench_goals
+    from sphverify.bench import goals as bench_goals
 
     (tmp_path / "adir.nc").mkdir()
     argv = [str(tmp_path / a[4:]) if a.startswith("TMP/") else a for a in argv]
@@ -637,7 +637,7 @@ def test_bench_goals_checks_its_options_before_the_benchmark(tmp_path, capsys, a
     (["--nx", "400", "30", "--t-end", "100"], "PySPH's run would take about 1,760,000 steps"),
 ])
 def test_peer_checks_our_and_its_runs_before_installing(tmp_path, capsys, argv, fragment):
-    from sphverify import peer
+    from sphverify.bench import peer
 
     venv = tmp_path / "venv"
     code = peer.main([*argv, "--peer-venv", str(venv), "--work", str(tmp_path / "work"),
@@ -774,7 +774,7 @@ def test_a_convergence_table_from_before_the_records_beside_its_own_study_is_the
     (["--repeat", "2"], "unrecognized arguments: --repeat 2"),
 ])
 def test_bench_checks_its_options_before_timing(tmp_path, capsys, argv, fragment):
-    from sphverify import bench
+    from sphverify.bench import throughput as bench
 
     code = cli.guarded_main(bench.main, [*argv, "--out", str(tmp_path / "b.nc")])
     err = capsys.readouterr().err

@@ -8,7 +8,8 @@ import pytest
 
 from sphverify.cases.taylor_green import CASE
 from sphverify.config import ConfigError
-from sphverify.peer import DEFAULT_OURS, loglog_interpolate, parse_options, score_peer_run
+from sphverify.bench.peer import DEFAULT_OURS, parse_options, score_peer_run
+from sphverify.frontier import loglog_interpolate
 
 
 def _peer_run(pos, vels, times):
@@ -99,7 +100,7 @@ def test_good_options_create_nothing(tmp_path):
 
 
 def test_equal_error_table_on_a_power_law():
-    from sphverify.peer import equal_error, markdown
+    from sphverify.bench.peer import equal_error, markdown
 
     cost = lambda e: 2.0 * e**-3.0  # noqa: E731
     peer = [dict(nx=nx, n_particles=nx * nx, n_steps=10 * nx, dt=0.1 / nx, error=e, solver_s=cost(e),

@@ -177,7 +177,7 @@ SPHVERIFY_NAME_EXCEPTIONS = {
     "consistency/study.py": "MG's lattice dissipation limit has its own formula (r.E.r term)",
     "consistency/sets.py": "OPERATORS: each study row's continuum limit (the claim's theory)",
     # benchmarks time chosen configurations against each other (the ratio is the figure)
-    "bench_goals.py": "the diffusion-cost ratio times antuono against antuono-lagged",
+    "bench/goals.py": "the diffusion-cost ratio times antuono against antuono-lagged",
     "stability.py": "the quick stability sweep's chosen integrators",
 }
 

@@ -85,7 +85,7 @@ class TaylorGreen(Case):
     L = 1.0
     rho0 = 1.0
 
-    # work-precision (sphverify.workprecision): t_end 0.08, before the lattice starts to disorder
+    # work-precision (sphverify.bench.workprecision): t_end 0.08, before the lattice starts to disorder
     # (the error rises from t ~ 0.09 at h/dx 2, measured), error max over 16 outputs because the
     # acoustic transient makes the error at one instant depend on its phase (t = 0.1, h/dx 2:
     # 0.0078 at resolution 16 but 0.0176 at 24)
@@ -150,7 +150,7 @@ class TaylorGreen(Case):
     def velocity_error_l1(self, pos, vel, t, re) -> float:
         """Relative L1 vector velocity error ``sum_i |u_i - u_exact(x_i, t)| / sum_i |u_exact|``
         of particles at ``pos`` (N x 2) with velocities ``vel`` (the one formula: ``metrics``
-        and the peer benchmark, ``sphverify.peer``, both call it)."""
+        and the peer benchmark, ``sphverify.bench.peer``, both call it)."""
         ue = self.exact_velocity(pos, t, re)
         return relative_l1(vel, ue, ue)
 

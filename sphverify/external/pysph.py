@@ -2,7 +2,7 @@
 its own loader and scored by the case's metrics (docs/external_codes.md).
 
 * ``convert_folder(folder)``: a PySPH output folder as a ``ParticleRun`` (PySPH's
-  ``pysph.solver.utils.load`` in the venv of ``sphverify.peer``, which installs PySPH 1.0b2);
+  ``pysph.solver.utils.load`` in the venv of ``sphverify.bench.peer``, which installs PySPH 1.0b2);
 * ``run_example(case, scheme, resolution, ...)``: PySPH's ``taylor_green`` or
   ``elliptical_drop`` example with its own defaults but for the given scheme, ``--nx``, Re, final
   time and output frequency, one thread; its "Run took" is the run's cost;
@@ -75,7 +75,7 @@ RUNNER_OPTIONS = (
 
 
 def peer_venv() -> Path:
-    from sphverify.peer import DEFAULT_VENV
+    from sphverify.bench.peer import DEFAULT_VENV
 
     return DEFAULT_VENV
 
@@ -85,15 +85,15 @@ def _python(venv):
 
 
 def _env(venv):
-    from sphverify.peer import _peer_env
+    from sphverify.bench.peer import _peer_env
 
     return _peer_env(Path(venv).absolute())
 
 
 def convert_folder(folder: Path, venv=None) -> ParticleRun:
     """A PySPH output folder as a ParticleRun: PySPH's own loader in its venv (installed on
-    first use by ``sphverify.peer.ensure_peer``)."""
-    from sphverify.peer import ensure_peer
+    first use by ``sphverify.bench.peer.ensure_peer``)."""
+    from sphverify.bench.peer import ensure_peer
 
     venv = Path(venv or peer_venv())
     ensure_peer(venv, log=lambda m: None)
@@ -130,7 +130,7 @@ def run_example(case: str, scheme: str, resolution: int, t_end: float, outdir: P
                 n_outputs=10, venv=None) -> dict:
     """Run PySPH's example of ``case``; returns the cost record (solver and process seconds,
     its command). ``t_end`` in the case's units."""
-    from sphverify.peer import PeerError, ensure_peer
+    from sphverify.bench.peer import PeerError, ensure_peer
 
     spec = EXAMPLES[case]
     venv = Path(venv or peer_venv())

@@ -5,7 +5,7 @@ resolution and equal cost, and the verdict rows of each code's studies.
 
 Nothing new is measured: the runs are the studies' own; the only computation is the log-log
 slope of each line (the observed order over all its points) and the log-log interpolation of
-an error at another line's cost (``sphverify.peer.loglog_interpolate``, between measured costs
+an error at another line's cost (``sphverify.frontier.loglog_interpolate``, between measured costs
 only: no extrapolation).
 """
 from __future__ import annotations
@@ -90,7 +90,7 @@ def comparison_rows(studies, metric) -> list:
             continue
         rows.append({"code": code, "label": label, "points": pts, "order": slope([p[0] for p in pts],
                                                                                   [p[1] for p in pts])})
-    from sphverify.peer import loglog_interpolate
+    from sphverify.frontier import loglog_interpolate
 
     for row in rows:
         res, err, cost = row["points"][-1]

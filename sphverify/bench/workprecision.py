@@ -66,6 +66,7 @@ from solver.physics import SCHEMES
 from solver.specialise import specialise
 from solver.threads import busy_cores_of_others, threads_for
 from sphverify.config import ConfigError
+from sphverify.frontier import pareto_front
 
 CLI_NAME = "workprecision"
 
@@ -106,24 +107,7 @@ DEFAULT_TARGET = {"taylor-green": 0.01, "oscillating-drop": 0.05}
 
 
 # --------------------------------------------------------------------------------------------
-# Pareto front and cheapest run
-
-
-def pareto_front(cost, error) -> np.ndarray:
-    """Boolean mask of the non-dominated points: no other point has ``cost <=`` and
-    ``error <=`` with one of them strict. Points with a non-finite cost or error are never on
-    the front (and dominate nothing); exact duplicates are both on it."""
-    c = np.asarray(cost, float).ravel()
-    e = np.asarray(error, float).ravel()
-    ok = np.isfinite(c) & np.isfinite(e)
-    front = np.zeros(c.shape, bool)
-    idx = np.flatnonzero(ok)
-    cc, ee = c[idx], e[idx]
-    le = (cc[None, :] <= cc[:, None]) & (ee[None, :] <= ee[:, None])  # [i, j]: j at least as good as i
-    lt = (cc[None, :] < cc[:, None]) | (ee[None, :] < ee[:, None])
-    dominated = (le & lt).any(axis=1)
-    front[idx[~dominated]] = True
-    return front.reshape(np.shape(cost))
+# Cheapest run (the Pareto front: sphverify.frontier)
 
 
 def cheapest_for_target(cost, error, target):

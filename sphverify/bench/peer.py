@@ -1,7 +1,7 @@
 """Benchmark against a peer code: PySPH's own Taylor-Green example (EDAC scheme) against
 sphverify's solver at equal error.
 
-    python -m sphverify.peer --nx 30 40 50 --out reports/bench/peer.nc
+    python -m sphverify.bench.peer --nx 30 40 50 --out reports/bench/peer.nc
 
 What it does, in order (all options are checked before any of it):
 
@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from sphverify.config import ConfigError
+from sphverify.frontier import loglog_interpolate, pareto_front
 
 PYSPH_VERSION = "1.0b2"
 # The set that builds PySPH 1.0b2 here (Python 3.11, measured 2026-12-16). PySPH 1.0b2's own
@@ -136,31 +137,6 @@ def score_peer_run(run, nx, re_):
     return score(run, load_case("taylor-green"))
 
 
-def loglog_interpolate(errors, costs, target):
-    """The cost at error ``target`` on the piecewise power law through the points (given in
-    order of resolution). A pair of neighbouring points whose errors bracket ``target`` is
-    preferred (the one with the smallest error span if several do); otherwise the power law of
-    the two points nearest in error is extended. Returns ``(cost, extrapolated, (i, j))``."""
-    e = np.asarray(errors, float)
-    c = np.asarray(costs, float)
-    if e.size < 2 or e.size != c.size:
-        raise ValueError("need at least two (error, cost) points")
-    if not (np.all(e > 0) and np.all(c > 0) and target > 0):
-        raise ValueError("errors, costs and target must be positive")
-    brackets = [(i, i + 1) for i in range(e.size - 1)
-                if min(e[i], e[i + 1]) <= target <= max(e[i], e[i + 1]) and e[i] != e[i + 1]]
-    extrapolated = not brackets
-    if brackets:
-        i, j = min(brackets, key=lambda p: abs(math.log(e[p[0]] / e[p[1]])))
-    else:
-        near = np.argsort(np.abs(np.log(e) - math.log(target)), kind="stable")
-        i, j = sorted(int(k) for k in near[:2])
-        if e[i] == e[j]:
-            raise ValueError("the two nearest points have the same error")
-    slope = math.log(c[j] / c[i]) / math.log(e[j] / e[i])
-    return float(c[i] * (target / e[i]) ** slope), extrapolated, (i, j)
-
-
 # --------------------------------------------------------------------------------------------
 # Options
 
@@ -180,7 +156,7 @@ class Options:
 
 
 def _parser():
-    p = argparse.ArgumentParser(prog="python -m sphverify.peer", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog="python -m sphverify.bench.peer", description=__doc__.split("\n\n")[0],
                                 allow_abbrev=False)
     p.add_argument("--nx", nargs="+", default=list(DEFAULT_NX), help="PySPH resolutions (particles per side; "
                    f"default {' '.join(map(str, DEFAULT_NX))}; at least two)")
@@ -519,9 +495,9 @@ def _last_line(text):
 
 
 def pareto(ours, key="solver_s"):
-    """Per our run: whether it is the cheapest of ours at its error level (no other of ours
-    has an error as small or smaller at a lower cost)."""
-    return [not any(q["error"] <= o["error"] and q[key] < o[key] for q in ours if q is not o) for o in ours]
+    """Per our run: whether it is on the Pareto front of ours (``frontier.pareto_front``:
+    no other run of ours as cheap and as accurate, one of them strictly)."""
+    return pareto_front([o[key] for o in ours], [o["error"] for o in ours]).tolist()
 
 
 def equal_error(peer, ours):
@@ -634,7 +610,7 @@ def run(opts: Options, log=print):
     load_end = _load()
     rows = equal_error(peer, ours)
     commands = {"peer": [p["command"] for p in peer], "peer_program": PEER_RUN, "ours": [o["command"] for o in ours],
-                "benchmark": shlex.join(["python", "-m", "sphverify.peer", *sys.argv[1:]])}
+                "benchmark": shlex.join(["python", "-m", "sphverify.bench.peer", *sys.argv[1:]])}
     ds = build_dataset(peer, ours, rows, opts, version, commands, load_start, load_end)
     write_dataset(ds, opts.out)
     table = markdown(peer, ours, rows, load_start, load_end)
@@ -651,13 +627,13 @@ def main(argv=None) -> int:
         opts = parse_options(sys.argv[1:] if argv is None else argv)
         run(opts, log=log)
     except (ConfigError, PeerError) as e:
-        print(f"sphverify.peer: {e}", file=sys.stderr)
+        print(f"sphverify.bench.peer: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("sphverify.peer: interrupted", file=sys.stderr)
+        print("sphverify.bench.peer: interrupted", file=sys.stderr)
         return 130
     except OSError as e:
-        print(f"sphverify.peer: {e}", file=sys.stderr)
+        print(f"sphverify.bench.peer: {e}", file=sys.stderr)
         return 2
     return 0
 

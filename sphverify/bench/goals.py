@@ -338,7 +338,7 @@ def main(argv=None):
     from sphverify.config import ConfigError
     from sphverify.io import check_output
 
-    p = argparse.ArgumentParser(prog="python -m sphverify.bench_goals", description=__doc__.split("\n")[0],
+    p = argparse.ArgumentParser(prog="python -m sphverify.bench.goals", description=__doc__.split("\n")[0],
                                 allow_abbrev=False)
     p.add_argument("--out", default="reports/bench/goals.nc",
                    help="output dataset (.nc); a benchmark dataset of sphverify's is replaced, any other file "

@@ -70,7 +70,7 @@ def time_steps(sim, repeats, steps=None):
 def cached_start_seconds():
     """Wall time of a new process that builds a solver and evaluates one RHS (warm cache)."""
     code = ("import time; t=time.perf_counter();"
-            "from sphverify.bench import _sim; s=_sim(50, 1.5, 1); s.derivatives(s.state);"
+            "from sphverify.bench.throughput import _sim; s=_sim(50, 1.5, 1); s.derivatives(s.state);"
             "print(time.perf_counter()-t)")
     out = []
     for _ in range(2):  # the first may compile into the cache; the second is the measurement
@@ -184,7 +184,7 @@ def table(ds) -> str:
 def main(argv=None):
     from sphverify.io import check_output
 
-    p = argparse.ArgumentParser(prog="python -m sphverify.bench", description=__doc__.split("\n")[0],
+    p = argparse.ArgumentParser(prog="python -m sphverify.bench.throughput", description=__doc__.split("\n")[0],
                                 allow_abbrev=False)
     p.add_argument("--out", default="reports/bench/solver_bench.nc",
                    help="output dataset (.nc); a benchmark dataset of sphverify's is replaced, any other file "
