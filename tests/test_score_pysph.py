@@ -36,7 +36,7 @@ np.savez(sys.argv[2], x=f.x.copy(), y=f.y.copy(), u=f.u.copy(), v=f.v.copy(), t=
 @pytest.fixture(scope="module")
 def venv():
     from sphverify.external.pysph import peer_venv
-    from sphverify.bench.peer import ensure_peer
+    from sphverify.external.pysph_env import ensure_peer
 
     ensure_peer(peer_venv(), log=print)
     return peer_venv()

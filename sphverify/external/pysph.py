@@ -75,7 +75,7 @@ RUNNER_OPTIONS = (
 
 
 def peer_venv() -> Path:
-    from sphverify.bench.peer import DEFAULT_VENV
+    from sphverify.external.pysph_env import DEFAULT_VENV
 
     return DEFAULT_VENV
 
@@ -85,7 +85,7 @@ def _python(venv):
 
 
 def _env(venv):
-    from sphverify.bench.peer import _peer_env
+    from sphverify.external.pysph_env import _peer_env
 
     return _peer_env(Path(venv).absolute())
 
@@ -93,7 +93,7 @@ def _env(venv):
 def convert_folder(folder: Path, venv=None) -> ParticleRun:
     """A PySPH output folder as a ParticleRun: PySPH's own loader in its venv (installed on
     first use by ``sphverify.bench.peer.ensure_peer``)."""
-    from sphverify.bench.peer import ensure_peer
+    from sphverify.external.pysph_env import ensure_peer
 
     venv = Path(venv or peer_venv())
     ensure_peer(venv, log=lambda m: None)
@@ -130,7 +130,7 @@ def run_example(case: str, scheme: str, resolution: int, t_end: float, outdir: P
                 n_outputs=10, venv=None) -> dict:
     """Run PySPH's example of ``case``; returns the cost record (solver and process seconds,
     its command). ``t_end`` in the case's units."""
-    from sphverify.bench.peer import PeerError, ensure_peer
+    from sphverify.external.pysph_env import PeerError, ensure_peer
 
     spec = EXAMPLES[case]
     venv = Path(venv or peer_venv())

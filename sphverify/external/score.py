@@ -386,7 +386,7 @@ def score(run: ParticleRun, case, cli: dict | None = None, input_path=None):
 
 
 def _parser(case=None):
-    from sphverify.cli import _add_option
+    from sphverify.runargs import add_option as _add_option
 
     p = argparse.ArgumentParser(prog="sphverify score", allow_abbrev=False,
                                 description="Judge another code's particles by a case's metrics; write a run dataset.")

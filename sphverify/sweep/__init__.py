@@ -74,7 +74,8 @@ except ModuleNotFoundError:  # Python 3.10: the same parser as a package
 from sphverify.config import ConfigError
 
 from .study import COMBINED_FILE, CONVERGENCE_FILE, RUNS_DIR, Study, check_parallelism, load_study, plan_runs, run_file_name, threads_per_run
-from .executors import rerun_reason, run_path, run_study
+from .executors import rerun_reason, run_study
+from .study import run_path
 from .combine import run_string
 
 # the package's parts, re-exported so that ``sphverify.sweep.X`` keeps working
@@ -224,7 +225,7 @@ def check_run_files(study: Study, runs, overwrite: bool):
 def check_study_cost(study: Study, runs, allow_large: bool):
     """Every run's cost estimate within the limits (config.check_cost), and room on the disk
     for all run files and the combined dataset."""
-    from sphverify.cli import dataset_size_estimate
+    from sphverify.runargs import dataset_size_estimate
     from sphverify.config import check_cost
     from sphverify.io import check_writable_folder
 
@@ -250,7 +251,7 @@ def cli_main(argv: list[str]) -> int:
     if n_points is not None and n_points > MAX_STUDY_POINTS and not allow_large:
         raise ConfigError(f"{Path(args.study).name}: {n_points:,} study points, above the limit of "
                           f"{MAX_STUDY_POINTS:,}; pass --allow-large (or set SPHVERIFY_ALLOW_LARGE=1) to plan them")
-    from sphverify.cli import user_code
+    from sphverify.runargs import user_code
 
     study = user_code(load_study, args.study, output=args.output)  # a case file's prints go to stderr
     check_study_output(study, args.overwrite)
@@ -259,7 +260,7 @@ def cli_main(argv: list[str]) -> int:
     planned = user_code(plan_runs, study, threads_per_run(study, jobs, args.scheduler is not None))
     check_run_files(study, planned, args.overwrite)
     user_code(check_study_cost, study, planned, allow_large)
-    from sphverify.cli import check_cache_folder
+    from sphverify.runargs import check_cache_folder
 
     check_cache_folder()
     if args.dry_run:

@@ -8,8 +8,7 @@ import numpy as np
 from sphverify.results import run_error_text, run_scalars  # noqa: F401 (re-exported)
 import xarray as xr
 
-from .study import PlannedRun, RUNS_DIR, STATUS_MISSING, STATUS_NOT_IN_STUDY, Study
-from .executors import run_path
+from .study import PlannedRun, RUNS_DIR, STATUS_MISSING, STATUS_NOT_IN_STUDY, Study, run_path
 
 
 def _axis_coordinate(values):

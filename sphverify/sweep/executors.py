@@ -13,7 +13,8 @@ from sphverify.config import ConfigError, RunConfig
 from sphverify.provenance import code_key
 from sphverify.results import config_dict
 
-from .study import COMBINED_FILE, CONFIG_KEYS_NOT_AFFECTING_RESULTS, CONVERGENCE_FILE, LOCK_FILE, PlannedRun, RUNS_DIR, Study, check_parallelism, plan_runs, threads_per_run
+from .combine import combine_study, run_string
+from .study import COMBINED_FILE, CONFIG_KEYS_NOT_AFFECTING_RESULTS, CONVERGENCE_FILE, LOCK_FILE, PlannedRun, RUNS_DIR, Study, check_parallelism, plan_runs, run_path, threads_per_run
 
 
 def execute_run(task: dict) -> xr.Dataset:
@@ -23,7 +24,7 @@ def execute_run(task: dict) -> xr.Dataset:
     from sphverify.cases import load_case
     from sphverify.runner import run_case
 
-    from sphverify.cli import user_code
+    from sphverify.runargs import user_code
 
     config_json = json.dumps({"case": task["case"], **task["options"]}, sort_keys=True, default=str)
     try:
@@ -190,10 +191,6 @@ class SweepResult:
     convergence: object = None  # pandas DataFrame when the study has [convergence]
 
 
-def run_path(study: Study, run: PlannedRun) -> Path:
-    return study.output / RUNS_DIR / f"{run.name}.nc"
-
-
 def comparable_config(config_json: str) -> dict:
     """A resolved config without the keys that do not change a run's numbers."""
     d = config_dict(config_json)
@@ -325,4 +322,3 @@ def run_study(study: Study, jobs: int | None = None, scheduler: str | None = Non
     return result
 
 # names defined later in the package (imported last: no import cycle at load time)
-from .combine import combine_study, run_string  # noqa: E402

@@ -508,3 +508,8 @@ def check_parallelism(study: Study, jobs: int | None, scheduler: str | None) -> 
     if threads is not None and jobs * threads > cores:
         raise ConfigError(f"--jobs: {jobs} jobs x {threads} threads per run exceeds the {cores} cores")
     return jobs
+
+
+def run_path(study: Study, run: PlannedRun) -> Path:
+    """The file of one planned run (the executors write it, the combination reads it)."""
+    return study.output / RUNS_DIR / f"{run.name}.nc"
