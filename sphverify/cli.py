@@ -129,8 +129,8 @@ def _positional_case(argv):
 
 
 def _default_outputs_within_steps(case, config):
-    """``config.default_outputs_within_steps`` (kept under its old name)."""
-    from sphverify.config import default_outputs_within_steps
+    """``cost.default_outputs_within_steps`` (kept under its old name)."""
+    from sphverify.cost import default_outputs_within_steps
 
     return default_outputs_within_steps(case, config)
 
@@ -140,7 +140,8 @@ def cmd_run(argv):
 
     skip_dask_in_this_process()  # before anything imports xarray (0.5-0.6 s of start-up)
     from sphverify.cases import load_case
-    from sphverify.config import check_cost, validate_case_parameters
+    from sphverify.config import validate_case_parameters
+    from sphverify.cost import check_cost
     from sphverify.io import check_output, write_dataset
     from sphverify.progress import ProgressBar, note_kept
     from sphverify.runner import run_case

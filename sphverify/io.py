@@ -2,7 +2,6 @@
 checks every output path gets before a command starts any work (``check_output``)."""
 from __future__ import annotations
 
-import contextlib
 import errno
 import os
 import shutil
@@ -11,6 +10,8 @@ from pathlib import Path
 
 import xarray as xr
 
+from sphverify.atomic import (  # noqa: F401 (the one atomic-write mechanism; re-exported)
+    OutputError, _pid_alive, _tmp_prefix, atomic_path, remove_stale_temporaries_of, write_atomically)
 from sphverify.config import ConfigError
 
 # attribute write_dataset stamps on every dataset: how check_output knows a file is sphverify's
@@ -21,70 +22,10 @@ WRITTEN_BY_VALUE = "sphverify"
 OUTPUT_MARGIN_BYTES = 1 << 20
 
 
-class OutputError(ConfigError):
-    """An output path that cannot or must not be written (named, with the reason)."""
-
-
-def _tmp_prefix(path: Path) -> str:
-    # the writer's pid is in the name, so a later write can tell a dead writer's leftovers
-    # (SIGKILL mid-write) from a live concurrent writer's temporary file
-    return f".{path.name}.{os.getpid()}."
-
-
-def remove_stale_temporaries_of(path) -> list[Path]:
-    """Temporary files of interrupted writes of ``path`` (``.NAME.<pid>.*.tmp``) whose writer
-    process no longer exists; returns what was removed."""
-    path = Path(path)
-    removed = []
-    if not path.parent.is_dir():
-        return removed
-    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
-        parts = tmp.name[len(path.name) + 2:].split(".")
-        pid = int(parts[0]) if parts and parts[0].isdigit() else None
-        if pid is not None and pid != os.getpid() and _pid_alive(pid):
-            continue
-        if pid == os.getpid():
-            continue
-        tmp.unlink(missing_ok=True)
-        removed.append(tmp)
-    return removed
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-@contextlib.contextmanager
-def atomic_path(path, mode: int = 0o644):
-    """The one atomic-write mechanism: yields a temporary path in the target's folder; on
-    success it gets ``mode`` and replaces ``path`` (``os.replace``), on any error or interrupt it
-    is removed, so readers see the old file or the new one, never half of it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries_of(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_tmp_prefix(path), suffix=".tmp")
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.chmod(tmp, mode)  # mkstemp makes 0600; results are meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def atomic_write(path, data, *, record: bool = False) -> Path:
     """Write ``data`` (bytes or str) to ``path`` atomically (``atomic_path``); ``record``: then
     the sidecar record that marks it as sphverify's (``sphverify.ownership.record``)."""
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data if isinstance(data, bytes) else data.encode("utf-8"))
+    write_atomically(path, data)
     if record:
         from sphverify.ownership import record as record_ownership
 
@@ -124,7 +65,7 @@ def write_dataset(ds: xr.Dataset, path, title: str | None = None) -> Path:
     ds.attrs.pop("data_sha256", None)  # a dataset read back: its old record is replaced below
     try:
         ds.to_netcdf(tmp)
-        from sphverify.integrity import stamp_data_hash
+        from sphverify.datahash import stamp_data_hash
 
         ds.attrs.update(stamp_data_hash(tmp))  # read_dataset refuses the file when its values change
         os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are meant to be shared
@@ -161,7 +102,7 @@ def read_dataset(path) -> xr.Dataset:
         first_line = str(e).strip().splitlines()[0] if str(e).strip() else ""
         raise ConfigError(f"dataset {str(path)!r} is not a readable netCDF file ({type(e).__name__}: {first_line})") from None
     from sphverify.cf import unconform
-    from sphverify.integrity import check_data_hash
+    from sphverify.datahash import check_data_hash
 
     check_data_hash(loaded, path)  # a hand edit or damage since sphverify wrote it: refused
     return unconform(loaded)  # the case-scale units the writers gave (the file has CF units)

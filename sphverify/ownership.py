@@ -24,6 +24,8 @@ import os
 import struct
 from pathlib import Path
 
+from sphverify.atomic import OutputError, write_atomically
+
 MARK_KEY = "written_by"
 MARK_VALUE = "sphverify"
 SIDECAR_SUFFIX = ".sphverify.json"
@@ -62,13 +64,12 @@ def record(path) -> Path | None:
     import datetime
 
     import sphverify
-    from sphverify.io import atomic_write
 
     side = sidecar_path(path)
     data = {MARK_KEY: MARK_VALUE, "file": Path(path).name, "sha256": content_hash(path),
             "size": Path(path).stat().st_size, "sphverify_version": sphverify.__version__,
             "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
-    atomic_write(side, json.dumps(data, sort_keys=True) + "\n")
+    write_atomically(side, json.dumps(data, sort_keys=True) + "\n")
     return side
 
 
@@ -154,7 +155,6 @@ def check_replace(path, option: str, *, overwrite: bool, dataset: bool) -> None:
     unless it is sphverify's and either a regenerated artefact (``dataset`` False: figures,
     tables, the report) or ``overwrite`` is given; a file sphverify did not write is replaced
     only with ``overwrite``. A missing path passes."""
-    from sphverify.io import OutputError
 
     path = Path(path)
     text = os.fspath(path)
@@ -176,7 +176,6 @@ def check_replace(path, option: str, *, overwrite: bool, dataset: bool) -> None:
 def check_name_length(path, option: str) -> None:
     """The output's name, and the temporary and sidecar names derived from it, fit the folder's
     file-name limit (a 245-character name is fine, its temporary file is not)."""
-    from sphverify.io import OutputError
 
     path = Path(path)
     folder = path.parent

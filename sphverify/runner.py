@@ -105,7 +105,7 @@ def label_variables(ds: xr.Dataset, case) -> xr.Dataset:
 def build_simulation(case: Case, config: RunConfig) -> Simulation:
     """The solver objects a configuration asks for (all checks happen in constructors)."""
     from sphverify.cases.base import checked_setup
-    from sphverify.config import take_probe_setup
+    from sphverify.cost import take_probe_setup
 
     # the cost probe's setup when it was this very configuration (a case's setup runs once)
     setup = take_probe_setup(case, config) or checked_setup(case, config)

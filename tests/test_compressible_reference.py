@@ -293,7 +293,8 @@ def test_a_reference_too_long_to_compute_is_refused_before_any_work(options):
     # level of the mode ladder, 48 .. 192 modes, 3.1e5 48-mode-equivalent steps, at least 155 s
     # at an optimistic 0.5 ms a step; a user waited 400 s): refused before any work, in one
     # line naming the way out and the override; --reference none or --allow-large accepts it.
-    from sphverify.config import ConfigError, RunConfig, check_cost
+    from sphverify.config import ConfigError, RunConfig
+    from sphverify.cost import check_cost
 
     config = RunConfig.build(CASE, resolution=12, **options)
     with pytest.raises(ConfigError, match=r"reference.*--reference none.*--allow-large") as info:

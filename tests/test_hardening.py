@@ -347,7 +347,8 @@ def test_cost_estimate_matches_the_solver(case_name):
     """The estimate's particles and time step are the solver's (probe at resolution 16,
     scaled): particles within 2 %, dt within 1 %."""
     from sphverify.cases import load_case
-    from sphverify.config import RunConfig, estimate_cost
+    from sphverify.config import RunConfig
+    from sphverify.cost import estimate_cost
 
     case = load_case(case_name)
     config = RunConfig.build(case, resolution=24)
@@ -362,7 +363,8 @@ def test_cost_estimate_matches_the_solver(case_name):
 
 def test_allow_large_overrides_the_limits():
     from sphverify.cases import load_case
-    from sphverify.config import ConfigError, RunConfig, check_cost
+    from sphverify.config import ConfigError, RunConfig
+    from sphverify.cost import check_cost
 
     case = load_case("taylor-green")
     config = RunConfig.build(case, resolution=4000)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from sphverify.config import ConfigError, estimate_cost
+from sphverify.config import ConfigError
+from sphverify.cost import estimate_cost
 from sphverify.convergence import INCONCLUSIVE, PASS, convergence_with_spread
 from sphverify.sweep.combine import add_spread
 from sphverify.sweep.study import parse_study, plan_runs

@@ -148,7 +148,7 @@ def _parser():
 
 # PySPH's Taylor-Green example sets its fixed step from h0 = hdx L / nx (hdx 1), c0 = 10 U and
 # nu = U L / Re: dt = min(0.25 h0 / (c0 + U), 0.125 h0^2 / nu) (its source). Its cost per
-# particle-step is taken as ours at the same h/dx (config.US_PER_SLOT_PER_RHS, 2 RHS), an
+# particle-step is taken as ours at the same h/dx (cost.US_PER_SLOT_PER_RHS, 2 RHS), an
 # order-of-magnitude estimate that serves the limits only.
 PEER_HDX = 1.0
 PEER_C0_OVER_U = 10.0
@@ -156,7 +156,7 @@ PEER_C0_OVER_U = 10.0
 
 def peer_cost(nx: int, t_end: float, re_: float) -> tuple[int, float]:
     """(steps, single-thread hours) of one PySPH run at ``nx`` particles per side."""
-    from sphverify.config import US_PER_SLOT_PER_RHS
+    from sphverify.cost import US_PER_SLOT_PER_RHS
 
     h0 = PEER_HDX * PYSPH_L / nx
     dt = min(0.25 * h0 / (PEER_C0_OVER_U + 1.0) / PYSPH_U, 0.125 * h0 * h0 / (PYSPH_U * PYSPH_L / re_))
@@ -167,8 +167,8 @@ def peer_cost(nx: int, t_end: float, re_: float) -> tuple[int, float]:
 
 
 def check_peer_cost(nx, t_end, re_, allow_large=False):
-    """Refuse, before PySPH is installed, a peer run past config.MAX_STEPS or MAX_HOURS."""
-    from sphverify.config import MAX_HOURS, MAX_STEPS, allow_large_from_env
+    """Refuse, before PySPH is installed, a peer run past cost.MAX_STEPS or MAX_HOURS."""
+    from sphverify.cost import MAX_HOURS, MAX_STEPS, allow_large_from_env
 
     if allow_large or allow_large_from_env():
         return
@@ -250,7 +250,7 @@ def _check_ours(spec, t_end, re_, allow_large=False):
     ns = parser.parse_args(["taylor-green", *args, "--out", "x.nc"])
     values = {k: v for k, v in vars(ns).items() if k not in RUN_FLAGS and v is not None}
     values.update(t_end=t_end, re=re_, threads=1)
-    from sphverify.config import check_cost
+    from sphverify.cost import check_cost
 
     try:
         config = RunConfig.build(case, **values)

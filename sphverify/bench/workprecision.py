@@ -188,7 +188,8 @@ def run_workprecision(cases=DEFAULTS["cases"], schemes=DEFAULTS["schemes"], reso
     front mask ``on_front`` and the cheapest run for ``target_error`` (a float for every
     case, or {case: float}; default ``DEFAULT_TARGET``)."""
     from sphverify.cases import load_case
-    from sphverify.config import RunConfig, estimate_cost
+    from sphverify.config import RunConfig
+    from sphverify.cost import estimate_cost
     from sphverify.provenance import provenance
     from sphverify.runner import run_case
 

@@ -92,7 +92,7 @@ class Case:
 
     def reference_cost(self, config):
         """``(steps, what)`` of a reference solution the metrics march beside the run (checked
-        against the cost limits by ``sphverify.config.check_cost``), or None."""
+        against the cost limits by ``sphverify.cost.check_cost``), or None."""
         return None
 
     def setup(self, config) -> Setup:

@@ -24,34 +24,10 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 from sphverify.config import ConfigError, Option
-from sphverify.external.format import ParticleFormatError, ParticleRun
-
-CONVERT = r"""
-import json, re, sys, numpy as np
-from pathlib import Path
-import pysph
-from pysph.solver.utils import load
-folder, out = Path(sys.argv[1]), sys.argv[2]
-files = [p for p in folder.iterdir() if re.search(r"_(\d+)\.(npz|hdf5|h5)$", p.name)]
-files.sort(key=lambda p: int(re.search(r"_(\d+)\.(npz|hdf5|h5)$", p.name).group(1)))
-names = ("x", "y", "u", "v", "p", "rho", "m")
-frames, times, counts, dts = {k: [] for k in names}, [], [], []
-for f in files:
-    d = load(str(f))
-    arrays = d["arrays"]
-    a = arrays["fluid"] if "fluid" in arrays else next(iter(arrays.values()))
-    for k in names:
-        if k in a.properties:
-            frames[k].append(np.array(a.get(k), dtype=float, copy=True))
-    sd = d["solver_data"]
-    times.append(float(sd["t"])); counts.append(int(sd.get("count", -1))); dts.append(float(sd.get("dt", "nan")))
-np.savez(out, times=np.array(times), counts=np.array(counts), dts=np.array(dts),
-         version=np.array(pysph.__version__), files=np.array([p.name for p in files]),
-         **{k: np.stack(v) for k, v in frames.items() if len(v) == len(files) and v})
-"""
+from sphverify.external.format import ParticleFormatError, ParticleRun  # noqa: F401
+from sphverify.external.pysph_env import _env, _venv_python as _python, convert_folder, peer_venv  # noqa: F401
 
 RUN = ("import sys, importlib\nmodule, cls = sys.argv[1], sys.argv[2]\n"
        "getattr(importlib.import_module(module), cls)().run(sys.argv[3:])\n")
@@ -72,48 +48,6 @@ RUNNER_OPTIONS = (
     Option("n_outputs", 10, int, "outputs after t = 0 (PySPH's --pfreq from its time step; it always writes the "
            "final time)", low=1, high=10000),
 )
-
-
-def peer_venv() -> Path:
-    from sphverify.external.pysph_env import DEFAULT_VENV
-
-    return DEFAULT_VENV
-
-
-def _python(venv):
-    return str(Path(venv).absolute() / "bin" / "python")
-
-
-def _env(venv):
-    from sphverify.external.pysph_env import _peer_env
-
-    return _peer_env(Path(venv).absolute())
-
-
-def convert_folder(folder: Path, venv=None) -> ParticleRun:
-    """A PySPH output folder as a ParticleRun: PySPH's own loader in its venv (installed on
-    first use by ``sphverify.bench.peer.ensure_peer``)."""
-    from sphverify.external.pysph_env import ensure_peer
-
-    venv = Path(venv or peer_venv())
-    ensure_peer(venv, log=lambda m: None)
-    with tempfile.TemporaryDirectory(prefix="sphverify-pysph-") as tmp:
-        out = Path(tmp) / "frames.npz"
-        r = subprocess.run([_python(venv), "-c", CONVERT, str(Path(folder).absolute()), str(out)],
-                           capture_output=True, text=True, env=_env(venv))
-        if r.returncode != 0:
-            last = (r.stderr or "").strip().splitlines()
-            raise ParticleFormatError(f"{folder}: PySPH's loader failed: {last[-1] if last else 'no message'}")
-        with np.load(out) as z:
-            data = {k: z[k] for k in z.files}
-    if data["times"].size == 0:
-        raise ParticleFormatError(f"{folder}: no PySPH output files (<name>_<step>.npz or .hdf5)")
-    fields = {k: data[k] for k in ("x", "y", "u", "v", "p", "rho", "m") if k in data}
-    # who wrote the files (the code unless the command line says otherwise: PySPH's dump
-    # can hold any code's particles)
-    attrs = {"writer_code_name": "PySPH", "writer_code_version": str(data["version"]), "input_format": "pysph",
-             "n_steps": int(data["counts"][-1]), "dt": float(data["dts"][-1])}
-    return ParticleRun(times=data["times"], fields=fields, attrs=attrs, source=str(folder))
 
 
 def _fixed_dt(case: str, resolution: int, hdx: float, re_: float) -> float:

@@ -9,7 +9,12 @@ import os
 import shlex
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
+
+import numpy as np
+
+from sphverify.external.format import ParticleFormatError, ParticleRun
 
 PYSPH_VERSION = "1.0b2"
 # The set that builds PySPH 1.0b2 here (Python 3.11, measured 2026-12-16). PySPH 1.0b2's own
@@ -125,3 +130,67 @@ def _peer_env(venv: Path):
     home.mkdir(parents=True, exist_ok=True)
     env.update(HOME=str(home), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
     return env
+
+
+# --------------------------------------------------------------------------------------------
+# PySPH's output read by PySPH's own loader, in its venv
+
+CONVERT = r"""
+import json, re, sys, numpy as np
+from pathlib import Path
+import pysph
+from pysph.solver.utils import load
+folder, out = Path(sys.argv[1]), sys.argv[2]
+files = [p for p in folder.iterdir() if re.search(r"_(\d+)\.(npz|hdf5|h5)$", p.name)]
+files.sort(key=lambda p: int(re.search(r"_(\d+)\.(npz|hdf5|h5)$", p.name).group(1)))
+names = ("x", "y", "u", "v", "p", "rho", "m")
+frames, times, counts, dts = {k: [] for k in names}, [], [], []
+for f in files:
+    d = load(str(f))
+    arrays = d["arrays"]
+    a = arrays["fluid"] if "fluid" in arrays else next(iter(arrays.values()))
+    for k in names:
+        if k in a.properties:
+            frames[k].append(np.array(a.get(k), dtype=float, copy=True))
+    sd = d["solver_data"]
+    times.append(float(sd["t"])); counts.append(int(sd.get("count", -1))); dts.append(float(sd.get("dt", "nan")))
+np.savez(out, times=np.array(times), counts=np.array(counts), dts=np.array(dts),
+         version=np.array(pysph.__version__), files=np.array([p.name for p in files]),
+         **{k: np.stack(v) for k, v in frames.items() if len(v) == len(files) and v})
+"""
+
+
+def peer_venv() -> Path:
+    return DEFAULT_VENV
+
+
+def _venv_python(venv) -> str:
+    return str(Path(venv).absolute() / "bin" / "python")
+
+
+def _env(venv):
+    return _peer_env(Path(venv).absolute())
+
+
+def convert_folder(folder: Path, venv=None) -> ParticleRun:
+    """A PySPH output folder as a ParticleRun: PySPH's own loader in its venv (installed on
+    first use by ``ensure_peer``)."""
+    venv = Path(venv or peer_venv())
+    ensure_peer(venv, log=lambda m: None)
+    with tempfile.TemporaryDirectory(prefix="sphverify-pysph-") as tmp:
+        out = Path(tmp) / "frames.npz"
+        r = subprocess.run([_venv_python(venv), "-c", CONVERT, str(Path(folder).absolute()), str(out)],
+                           capture_output=True, text=True, env=_env(venv))
+        if r.returncode != 0:
+            last = (r.stderr or "").strip().splitlines()
+            raise ParticleFormatError(f"{folder}: PySPH's loader failed: {last[-1] if last else 'no message'}")
+        with np.load(out) as z:
+            data = {k: z[k] for k in z.files}
+    if data["times"].size == 0:
+        raise ParticleFormatError(f"{folder}: no PySPH output files (<name>_<step>.npz or .hdf5)")
+    fields = {k: data[k] for k in ("x", "y", "u", "v", "p", "rho", "m") if k in data}
+    # who wrote the files (the code unless the command line says otherwise: PySPH's dump
+    # can hold any code's particles)
+    attrs = {"writer_code_name": "PySPH", "writer_code_version": str(data["version"]), "input_format": "pysph",
+             "n_steps": int(data["counts"][-1]), "dt": float(data["dts"][-1])}
+    return ParticleRun(times=data["times"], fields=fields, attrs=attrs, source=str(folder))

@@ -254,7 +254,7 @@ def read_vtk(path: Path) -> ParticleRun:
 
 
 def read_pysph(path: Path) -> ParticleRun:
-    from sphverify.external.pysph import convert_folder
+    from sphverify.external.pysph_env import convert_folder
 
     return convert_folder(Path(path))
 

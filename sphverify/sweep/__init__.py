@@ -223,10 +223,10 @@ def check_run_files(study: Study, runs, overwrite: bool):
 
 
 def check_study_cost(study: Study, runs, allow_large: bool):
-    """Every run's cost estimate within the limits (config.check_cost), and room on the disk
+    """Every run's cost estimate within the limits (cost.check_cost), and room on the disk
     for all run files and the combined dataset."""
     from sphverify.runargs import dataset_size_estimate
-    from sphverify.config import check_cost
+    from sphverify.cost import check_cost
     from sphverify.io import check_writable_folder
 
     total = 0
@@ -243,7 +243,7 @@ def check_study_cost(study: Study, runs, allow_large: bool):
 def cli_main(argv: list[str]) -> int:
     """``sphverify sweep STUDY [--jobs N] [--scheduler ADDRESS] [--force] [--output DIR]``.
     Exit 0 when every run is ok, 3 when some run failed (recorded in the combined dataset)."""
-    from sphverify.config import allow_large_from_env
+    from sphverify.cost import allow_large_from_env
 
     args = _parser().parse_args(argv)
     allow_large = args.allow_large or allow_large_from_env()

@@ -461,7 +461,7 @@ def plan_runs(study: Study, threads=None) -> list[PlannedRun]:
             dt_scale = options.pop(DT_SCALE, None)
             config = RunConfig.build(study.case, **options)
             if "n_outputs" not in options:  # the default output count, capped as `sphverify run` caps it
-                from sphverify.config import default_outputs_within_steps
+                from sphverify.cost import default_outputs_within_steps
 
                 config = default_outputs_within_steps(study.case, config)
                 if config.n_outputs != RunConfig.build(study.case, **options).n_outputs:
@@ -481,7 +481,7 @@ def _scaled_step(study: Study, config: RunConfig, options: dict, dt_scale: float
     """``config`` with its time step times ``dt_scale``: the CFL number scaled (the delta+
     shift, a displacement per step, scales with it, so the physics per unit time is the same);
     refused where another limit (viscous, body force) sets the step and the CFL would not move it."""
-    from sphverify.config import estimate_cost
+    from sphverify.cost import estimate_cost
 
     options["cfl"] = config.resolved()["cfl"] * dt_scale
     scaled = RunConfig.build(study.case, **options)
