@@ -13,6 +13,9 @@ import xarray as xr
 from sphverify.atomic import (  # noqa: F401 (the one atomic-write mechanism; re-exported)
     OutputError, _pid_alive, _tmp_prefix, atomic_path, remove_stale_temporaries_of, write_atomically)
 from sphverify.config import ConfigError
+from sphverify.datahash import check_data_hash, stamp_data_hash
+from sphverify.ownership import check_name_length, check_replace, figure_metadata, is_ours
+from sphverify.ownership import record as record_ownership
 
 # attribute write_dataset stamps on every dataset: how check_output knows a file is sphverify's
 WRITTEN_BY = "written_by"
@@ -27,16 +30,12 @@ def atomic_write(path, data, *, record: bool = False) -> Path:
     the sidecar record that marks it as sphverify's (``sphverify.ownership.record``)."""
     write_atomically(path, data)
     if record:
-        from sphverify.ownership import record as record_ownership
-
         record_ownership(path)
     return Path(path)
 
 
 def atomic_savefig(fig, path, **kwargs) -> Path:
     """``fig.savefig`` to ``path`` atomically; the format comes from ``path``'s suffix."""
-    from sphverify.ownership import figure_metadata
-
     kwargs.setdefault("format", Path(path).suffix.lstrip(".") or "png")
     # the provenance mark check_output recognises (sphverify.ownership)
     kwargs["metadata"] = {**figure_metadata(kwargs["format"]), **(kwargs.get("metadata") or {})}
@@ -65,8 +64,6 @@ def write_dataset(ds: xr.Dataset, path, title: str | None = None) -> Path:
     ds.attrs.pop("data_sha256", None)  # a dataset read back: its old record is replaced below
     try:
         ds.to_netcdf(tmp)
-        from sphverify.datahash import stamp_data_hash
-
         ds.attrs.update(stamp_data_hash(tmp))  # read_dataset refuses the file when its values change
         os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are meant to be shared
         os.replace(tmp, path)
@@ -102,8 +99,6 @@ def read_dataset(path) -> xr.Dataset:
         first_line = str(e).strip().splitlines()[0] if str(e).strip() else ""
         raise ConfigError(f"dataset {str(path)!r} is not a readable netCDF file ({type(e).__name__}: {first_line})") from None
     from sphverify.cf import unconform
-    from sphverify.datahash import check_data_hash
-
     check_data_hash(loaded, path)  # a hand edit or damage since sphverify wrote it: refused
     return unconform(loaded)  # the case-scale units the writers gave (the file has CF units)
 
@@ -115,8 +110,6 @@ def read_dataset(path) -> xr.Dataset:
 def written_by_sphverify(path) -> bool:
     """Whether the existing file ``path`` is one sphverify wrote, by its provenance record
     (``sphverify.ownership.is_ours``: metadata or a sidecar with its hash), never by content."""
-    from sphverify.ownership import is_ours
-
     return is_ours(path)
 
 
@@ -149,8 +142,6 @@ def check_output(path, option: str, suffixes=(".nc",), *, overwrite: bool = Fals
     for src in inputs:
         if src is not None and _same_file(path, Path(src)):
             raise OutputError(f"{option}: {text!r} is also an input of this command; choose another output")
-    from sphverify.ownership import check_name_length, check_replace
-
     check_name_length(path, option)
     check_replace(path, option, overwrite=overwrite, dataset=not replace_own)
     check_writable_folder(path.parent, option, estimate_bytes)

@@ -19,6 +19,10 @@ from solver import (
 from solver.walls import MirrorWalls
 from sphverify.cases.base import Case, checked_values
 from sphverify.config import RunConfig
+from sphverify.cases.base import CaseResultError, checked_setup
+from sphverify.cost import take_probe_setup
+from sphverify.io import atomic_path
+from sphverify.ownership import record
 from sphverify.provenance import code_key, provenance
 
 # time-series variables every run records (docs/schemes.md "Energy"), with units/meaning
@@ -48,8 +52,6 @@ class CaseCodeFailed(Exception):
 
     def diagnosis(self, t: float) -> dict:
         import traceback
-
-        from sphverify.cases.base import CaseResultError
 
         if isinstance(self.error, CaseResultError):  # a value of the wrong kind: where the method is
             return {"reason": f"case {self.where} raised", "error": str(self.error), "file": self.error.file,
@@ -104,9 +106,6 @@ def label_variables(ds: xr.Dataset, case) -> xr.Dataset:
 
 def build_simulation(case: Case, config: RunConfig) -> Simulation:
     """The solver objects a configuration asks for (all checks happen in constructors)."""
-    from sphverify.cases.base import checked_setup
-    from sphverify.cost import take_probe_setup
-
     # the cost probe's setup when it was this very configuration (a case's setup runs once)
     setup = take_probe_setup(case, config) or checked_setup(case, config)
     eos_cls = LinearEOS if config.eos == "linear" else TaitEOS
@@ -303,9 +302,6 @@ def export_vtk(ds: xr.Dataset, stem) -> list:
             "pressure": s.pressure.values, "density": s.rho.values,
             "free_surface": s.free_surface.values.astype(np.int32)})
         path = vtk_path(stem, k)
-        from sphverify.io import atomic_path
-        from sphverify.ownership import record
-
         with atomic_path(path) as tmp:  # atomically, with the record that marks it as sphverify's
             mesh.write(tmp, file_format="vtu")
         record(path)

@@ -6,6 +6,9 @@ import json
 import numpy as np
 
 from sphverify.results import run_error_text, run_scalars  # noqa: F401 (re-exported)
+from sphverify.integrity import RUN_HASHES_ATTR, file_hash
+from sphverify.io import read_dataset
+from sphverify.provenance import provenance
 import xarray as xr
 
 from .study import PlannedRun, RUNS_DIR, STATUS_MISSING, STATUS_NOT_IN_STUDY, Study, run_path
@@ -24,9 +27,6 @@ def run_string(combined: xr.Dataset, point: dict, variable: str = "status") -> s
 def combine_study(study: Study, runs: list[PlannedRun]) -> xr.Dataset:
     """Read every run file of the study and assemble the combined dataset (module docstring);
     runs without a file are recorded with status "missing"."""
-    from sphverify.integrity import RUN_HASHES_ATTR, file_hash
-    from sphverify.io import read_dataset
-
     run_hashes = {}
     coords = {a: _axis_coordinate([r.point[a] for r in runs]) for a in study.axes}
     shape = tuple(len(coords[a]) for a in study.axes)
@@ -166,8 +166,6 @@ def _on_normalised_grid(s, values, grid, n_grid, snap=1e-6):
 
 
 def _combined_attrs(study: Study) -> dict:
-    from sphverify.provenance import provenance
-
     prov = provenance()
     prov.pop("threads")
     return {

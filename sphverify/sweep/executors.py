@@ -10,6 +10,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 import xarray as xr
 from sphverify.config import ConfigError, RunConfig
+from sphverify.cases import load_case
+from sphverify.io import read_dataset, write_dataset
+from sphverify.progress import SweepProgress, note_kept
+from sphverify.provenance import provenance
+from sphverify.runargs import user_code
+from sphverify.runner import run_case
 from sphverify.provenance import code_key
 from sphverify.results import config_dict
 
@@ -21,11 +27,6 @@ def execute_run(task: dict) -> xr.Dataset:
     """Run ``task`` = {"case": spec, "options": dict, "name": str} and return its dataset.
     A run that raises (bad configuration at run time, solver error) gives a dataset with
     status "error" and the message instead; an unstable run has status "unstable" (run_case)."""
-    from sphverify.cases import load_case
-    from sphverify.runner import run_case
-
-    from sphverify.runargs import user_code
-
     config_json = json.dumps({"case": task["case"], **task["options"]}, sort_keys=True, default=str)
     try:
         if task.get("runner"):  # another code's run, scored (sphverify.external.runners)
@@ -47,16 +48,12 @@ def execute_run(task: dict) -> xr.Dataset:
 
 def error_dataset(task: dict, message: str, config_json: str | None = None) -> xr.Dataset:
     """The record of a run that raised: no data, status "error", the message and config."""
-    from sphverify.provenance import provenance
-
     config_json = config_json or json.dumps({"case": task["case"], **task["options"]}, sort_keys=True, default=str)
     return xr.Dataset(attrs={"status": "error", "error": message, "failure": "{}", "config": config_json,
                              "run_name": task["name"], **provenance(task["options"].get("threads"))})
 
 
 def _run_in_process(tasks, on_result):
-    from sphverify.progress import note_kept
-
     for i, task in enumerate(tasks):
         on_result(task, execute_run(task))
         note_kept(f"{i + 1} of {len(tasks)} runs finished and written (a rerun of the sweep skips them)", key="sweep")
@@ -119,8 +116,6 @@ def _run_in_processes(tasks, jobs, on_result):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    from sphverify.progress import note_kept
-
     # spawn, not fork: Numba's thread pool and netCDF/HDF5 state do not survive a fork
     pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
                                initializer=_worker_init, initargs=(os.getpid(),))
@@ -148,8 +143,6 @@ def _run_on_dask(tasks, address, on_result):
         from dask.distributed import Client, as_completed
     except ImportError:
         raise ConfigError("--scheduler: needs dask.distributed (pip install 'dask[distributed]')") from None
-    from sphverify.progress import note_kept
-
     with Client(address) as client:
         # pure=False: a rerun must execute again, not reuse a result the cluster still holds
         futures = {client.submit(execute_run, task, pure=False): task for task in tasks}
@@ -203,8 +196,6 @@ def rerun_reason(path: Path, run: PlannedRun) -> str | None:
     """None when ``path`` holds a successful run of exactly this configuration and code key
     (``sphverify.provenance.code_key``), else why the run must be (re)done: "missing",
     "unreadable: ...", "status unstable", "config changed", "code changed (solver, ...)"."""
-    from sphverify.io import read_dataset
-
     if not path.is_file():
         return "missing"
     try:
@@ -267,9 +258,6 @@ def run_study(study: Study, jobs: int | None = None, scheduler: str | None = Non
               progress: bool = True) -> SweepResult:
     """Run every missing or failed run of ``study`` (all with ``force``), write each run file
     as it finishes, then the combined dataset; returns what ran, was skipped or failed."""
-    from sphverify.io import write_dataset
-    from sphverify.progress import SweepProgress
-
     jobs = check_parallelism(study, jobs, scheduler)
     runs = plan_runs(study, threads_per_run(study, jobs, scheduler is not None))
     result = SweepResult(combined=None, combined_path=study.output / COMBINED_FILE)
