@@ -49,7 +49,7 @@ def write_dataset(ds: xr.Dataset, path, title: str | None = None) -> Path:
     then ``os.replace``, so an interrupted write leaves either the old file or none. A write
     that fails (full disk, read-only folder) raises ``OutputError`` naming the file. Every
     dataset gets its CF-1.10 metadata here (``sphverify.cf.conform``; ``title``)."""
-    from sphverify.cf import conform
+    from sphverify.cf import conform  # lazy: sphverify.cf costs ~0.6 s to import (-X importtime)
 
     path = Path(path)
     try:
