@@ -3,6 +3,13 @@
 ``Simulation`` takes the particle layout and the physics components (``None`` = off), checks
 them, builds the specialised right-hand side once, and steps the ODE state with the chosen
 integrator, stopping with a ``SimulationUnstable`` diagnosis when the state goes bad.
+
+Its jobs live in their own modules, mixed into ``Simulation``: input checks
+(``solver.validation``), the state check and diagnostics (``solver.health``), particle shifting
+(``solver.shifting_step``), checkpoints (``solver.checkpoints``) and the time loop
+(``solver.timeloop``). What stays here (~650 lines, on purpose): the constructor, whose checks
+are interleaved with the set-up they guard, the right-hand side (bindings, neighbour upkeep,
+``derivatives``) and the particle state it reads.
 """
 from __future__ import annotations
 
@@ -17,29 +24,26 @@ from numba import njit
 from solver import rhs_template as T
 from solver.params import P_ETA2, pair_parameters
 from solver.eos import LinearEOS, TaitEOS
-from solver.integrators import Derivatives, OdeState, RungeKutta4, SymplecticVerlet, integrator_from_name
+from solver.integrators import Derivatives, OdeState, RungeKutta4, integrator_from_name
 from solver.kernels import Kernel, WendlandC2
 from solver.neighbours import Box, cell_order, max_displacement, neighbour_list
-from solver import registry
 from solver.physics import (
     CentralForce,
-    DeltaPlusShifting,
-    IteratedShifting,
     Gravity,
     Scheme,
     scheme_from_name,
 )
+from solver.checkpoints import Checkpoints
+from solver.health import _CHECK_REASONS, HealthChecks, SimulationUnstable, _check_state  # noqa: F401
+from solver.shifting_step import ParticleShifting
 from solver.specialise import specialise
+from solver.timeloop import MAX_RUN_STEPS, SNAP_FRACTION, TimeLoop  # noqa: F401
+from solver.validation import _check_threads, _real, _registered, _runs_correction_terms  # noqa: F401
 from solver.threads import SERIAL_BELOW_PARTICLES, ThreadTuner, available_cores, threads_for
 from solver.walls import MirrorWalls
 
 
 AUTO_THREADS_MIN_PARTICLES = SERIAL_BELOW_PARTICLES  # the default's threshold (solver.threads)
-# Simulation.run refuses a run of more steps (a dt of 1e-300 would otherwise loop for ever);
-# 1e8 steps of the smallest run (4 particles, ~20 us a step) are half an hour
-MAX_RUN_STEPS = 100_000_000
-# t_end within this fraction of a step of a whole number of steps: no last partial step
-SNAP_FRACTION = 1e-9
 
 
 # default neighbour-list skin (units of h): Taylor-Green res 80, RK4 at CFL 2 with delta+
@@ -49,18 +53,6 @@ DEFAULT_SKIN = 0.5
 # reorder the particles by cell after this many lazy list rebuilds: a reordering costs a
 # tenth of a rebuild (measured, Taylor-Green res 80), and particles leave their cell slowly
 REORDER_AFTER_REBUILDS = 4
-
-
-class SimulationUnstable(RuntimeError):
-    """Raised when the state goes bad; ``diagnosis`` holds step, time, particle and quantity."""
-
-    def __init__(self, diagnosis: dict):
-        self.diagnosis = diagnosis
-        d = diagnosis
-        super().__init__(
-            f"unstable at step {d['step']} (t = {d['time']:.6g}): particle {d['particle']} at "
-            f"({d['x']:.6g}, {d['y']:.6g}): {d['quantity']} = {d['value']:.6g} ({d['reason']})"
-        )
 
 
 @dataclass
@@ -123,38 +115,6 @@ def _body_force_central(acc, pos, omega2, n):
         acc[i, 1] -= omega2 * pos[i, 1]
 
 
-@njit(cache=True)
-def _check_state(pos, vel, rho, rho_lo, rho_hi, speed_max):
-    """First bad particle: (code, index, value). Codes: 1 position non-finite, 2 velocity
-    non-finite, 3 density non-finite, 4 density outside [rho_lo, rho_hi], 5 speed above
-    ``speed_max`` (the sound speed: a weakly-compressible run has left its regime)."""
-    n = pos.shape[0]
-    for i in range(n):
-        if not (math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1])):
-            return 1, i, pos[i, 0] + pos[i, 1]
-        if not (math.isfinite(vel[i, 0]) and math.isfinite(vel[i, 1])):
-            return 2, i, vel[i, 0] + vel[i, 1]
-        if not math.isfinite(rho[i]):
-            return 3, i, rho[i]
-        if rho[i] < rho_lo or rho[i] > rho_hi:
-            return 4, i, rho[i]
-        s = math.sqrt(vel[i, 0] ** 2 + vel[i, 1] ** 2)
-        if s > speed_max:
-            return 5, i, s
-    return 0, -1, 0.0
-
-
-_CHECK_REASONS = {
-    1: ("position", "non-finite"),
-    2: ("velocity", "non-finite"),
-    3: ("density", "non-finite"),
-    4: ("density", "outside the accepted band"),
-    5: ("speed", "above the speed of sound"),
-    6: ("position", "crossed a wall"),
-    7: ("position", "left the domain"),
-}
-
-
 def _wrap_periodic(pos, box: Box):
     for a in range(2):
         if box.periodic[a]:
@@ -162,39 +122,7 @@ def _wrap_periodic(pos, box: Box):
             pos[:, a] = box.lo[a] + np.mod(pos[:, a] - box.lo[a], L)
 
 
-def _real(name, value, what="a finite number"):
-    """``value`` as a float if it is a finite real number (not a bool, str or NaN), else a
-    ValueError naming the argument."""
-    import numbers
-
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise ValueError(f"{name}: expected {what}, got {value!r}")
-    return float(value)
-
-
-def _check_threads(threads):
-    """An explicit thread count: an integer in [1, the Numba threads available]."""
-    import numbers
-
-    limit = numba.config.NUMBA_NUM_THREADS
-    if isinstance(threads, (bool, np.bool_)) or not isinstance(threads, numbers.Integral) or not 1 <= threads <= limit:
-        raise ValueError(f"threads: expected an integer in [1, {limit}] (the Numba threads available), got {threads!r}")
-
-
-def _registered(kind: str, component) -> bool:
-    """Whether ``component`` is a registered component of ``kind`` (solver.registry)."""
-    try:
-        return registry.entry_of(component).kind == kind
-    except ValueError:
-        return False
-
-
-def _runs_correction_terms(viscosity) -> bool:
-    """Whether a viscosity needs the corrected loop's pre-pass (its registry entry says so)."""
-    return viscosity is not None and "correction_terms" in registry.entry_of(viscosity).prepasses
-
-
-class Simulation:
+class Simulation(TimeLoop, HealthChecks, ParticleShifting, Checkpoints):
     """A weakly-compressible SPH run.
 
     Parameters (keyword-only; ``None`` switches a component off):
@@ -710,225 +638,8 @@ class Simulation:
         self._build_neighbours(y.pos)
         self._rebuilds_at_reorder = self.n_rebuilds
 
-    def check(self):
-        """Stop with a diagnosis if the state has gone bad (cheap: one pass over particles)."""
-        y = self.state
-        if y.q is None:
-            rho = self.fields(y)[0]
-        elif self.scheme.evolved == "rho":
-            rho = y.q
-        else:
-            rho = self.mass / y.q
-        code, i, value = _check_state(y.pos, y.vel, rho, self.rho_band[0], self.rho_band[1], self.eos.c0)
-        if not code and self.walls is not None:
-            i = self.walls.check_inside(y.pos)
-            if i >= 0:
-                code, value = 6, float(y.pos[i, 1])
-        if not code:
-            for a in range(2):
-                if not self.box.periodic[a]:
-                    out = np.flatnonzero((y.pos[:, a] < self.box.lo[a]) | (y.pos[:, a] > self.box.hi[a]))
-                    if out.size:
-                        code, i, value = 7, int(out[0]), float(y.pos[out[0], a])
-                        break
-        if code:
-            quantity, reason = _CHECK_REASONS[code]
-            raise SimulationUnstable({
-                "step": self.step_count, "time": self.time, "particle": int(self.ids[i]),
-                "x": float(y.pos[i, 0]), "y": float(y.pos[i, 1]), "quantity": quantity,
-                "value": float(value), "reason": reason,
-            })
-
-    def step(self, dt=None):
-        """One step of ``self.dt``, or of ``dt`` (the run's last, partial step: ``dt < self.dt``;
-        the delta+ shift, a displacement per step proportional to the step, is scaled by
-        ``dt / self.dt``)."""
-        t_start = time.perf_counter()
-        numba.set_num_threads(self.threads)  # another Simulation in this process may have changed it
-        self._maybe_rebuild()
-        previous = self.state
-        h = self.dt if dt is None else float(dt)
-        self._shift_scale = h / self.dt
-        shift_now = self.shifting is not None and (self.step_count + 1) % getattr(self.shifting, "every", 1) == 0
-        if shift_now and isinstance(self.integrator, SymplecticVerlet):
-            # shifted after the drift, before the step's last evaluation: that evaluation is
-            # then at the final positions and serves as the next step's first kick (2 RHS per
-            # step; reusing an evaluation from before a shift instead raised Taylor-Green's
-            # L1 error at t = 2 from 0.0200 to 0.0272, res 40)
-            self.state = self.integrator.step(self.derivatives, self.state, h, self._integrator_cache,
-                                              adjust=self._timed_shift)
-        else:
-            self.state = self.integrator.step(self.derivatives, self.state, h, self._integrator_cache)
-            if shift_now:
-                self._timed_shift(self.state)
-                self._integrator_cache.clear()  # the cached derivatives belong to unshifted positions
-        self.step_count += 1
-        # whole steps: no round-off accumulation over long runs
-        self.time = self.step_count * self.dt if dt is None else self.time + h
-        if self.thread_tuner is not None:
-            self.threads = self.thread_tuner.record(time.perf_counter() - t_start)
-        try:
-            self.check()
-        except SimulationUnstable:
-            self.last_good_state = previous
-            raise
-
-    def _timed_shift(self, y: OdeState):
-        t0 = time.perf_counter()
-        self._shift(y)
-        self.shift_time += time.perf_counter() - t0
-        return y
-
-    def surface_terms(self, y: OdeState | None = None):
-        """``(div_r, moment, shift_sum)`` of the current state, or of ``y`` (see
-        ``rhs_template.surface_and_shifting_terms``)."""
-        y = self.state if y is None else y
-        pos_all = self._extended(y)[0]
-        vol = self.fields(y)[1]
-        if self.walls is not None:
-            vol = self.walls.extend_copy(self._ghost_sources, vol)
-        n = self.n
-        div_r, moment, shift = np.empty(n), np.empty((n, 2)), np.empty((n, 2))
-        sh = self.shifting or DeltaPlusShifting()
-        w_dx = self.kernel.normalisation / self.h**2 * type(self.kernel).shape(self.dx / self.h)
-        self.rhs.surface_and_shifting_terms(pos_all, vol, self.nbr, self.count, self.lengths, self.par, n,
-                                            w_dx, sh.R, sh.n, div_r, moment, shift)
-        return div_r, moment, shift
-
-    def free_surface_flags(self, threshold=1.5):
-        """Free-surface particles by the position-divergence criterion of Lee et al. (2008):
-        ``div r < 1.5`` in 2D (``div r = 2`` inside the fluid)."""
-        return self.surface_terms()[0] < threshold
-
-    def shift_gradients(self, y: OdeState | None = None):
-        """Corrected gradients at the current state of what a shift carries along: the
-        velocity components and the evolved variable (``renormalised_gradient``:
-        ``L_i sum_j (f_j - f_i) grad_i W_ij V_j``, exact for linear fields)."""
-        y = self.state if y is None else y
-        pos_all, vel_all, rho, vol = self.pair_inputs(y)[:4]
-        n, R = self.n, self.rhs
-        out = []
-        fields = [np.ascontiguousarray(vel_all[:, 0]), np.ascontiguousarray(vel_all[:, 1])]
-        if y.q is not None:
-            fields.append(rho if self.scheme.evolved == "rho" else vol)
-        for f in fields:
-            g = np.empty((n, 2))
-            R.renormalised_gradient(pos_all, f, vol, self.nbr, self.count, self.lengths, self.par, n, g)
-            out.append(g)
-        return out
-
-    def shift_hessians(self, grads, y: OdeState | None = None):
-        """Symmetrised corrected Hessians ``H_i[a, b] = <d/dx_b <d phi/dx_a>>`` of the fields of
-        ``shift_gradients`` (``grads``: their gradients), for the second-order Taylor correction;
-        of the current state, or of ``y``."""
-        y = self.state if y is None else y
-        pos_all, _, _, vol = self.pair_inputs(y)[:4]
-        n, R = self.n, self.rhs
-        out = []
-        for g in grads:
-            H = np.empty((n, 2, 2))
-            row = np.empty((n, 2))
-            for a in range(2):
-                field = np.ascontiguousarray(g[:, a])  # no ghosts: walls refuse taylor_order 2
-                R.renormalised_gradient(pos_all, field, vol, self.nbr, self.count, self.lengths, self.par, n, row)
-                H[:, a, :] = row
-            out.append(0.5 * (H + H.transpose(0, 2, 1)))
-        return out
-
-    def _shift(self, y: OdeState | None = None):
-        """Shift the particles of the current state, or of ``y``, in place (new arrays)."""
-        sh = self.shifting
-        y = self.state if y is None else y
-        tol = getattr(sh, "tolerance", 0.0) * self.dx  # IteratedShifting only (0: fixed count)
-        grads = None
-        pos_old = y.pos.copy()
-        self.last_shift_iterations = 0
-        for _ in range(sh.iterations):
-            div_r, moment, shift = self.surface_terms(y)
-            if isinstance(sh, IteratedShifting):
-                dr = -sh.coefficient * self.h**2 * shift
-            else:
-                vmax = math.sqrt(float(np.max(np.einsum("ij,ij->i", y.vel, y.vel))))
-                # a displacement per step of dt = cfl h / c0: a partial step moves its fraction
-                dr = -self.cfl * self._shift_scale * (vmax / self.eos.c0) * (2.0 * self.h) ** 2 * shift
-            near = div_r < sh.surface_region
-            if near.any():
-                nrm = -moment[near]
-                nrm /= np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
-                dr[near] -= np.einsum("ij,ij->i", dr[near], nrm)[:, None] * nrm
-            cap = sh.max_fraction * self.dx
-            size = np.linalg.norm(dr, axis=1)
-            big = size > cap
-            dr[big] *= (cap / size[big])[:, None]
-            if tol > 0.0 and float(size.max(initial=0.0)) < tol:
-                break  # uniform to the tolerance: this and further iterations are not applied
-            if sh.correct and grads is None:  # at the positions before the first applied iteration
-                grads = self.shift_gradients(y)
-                if getattr(sh, "taylor_order", 1) == 2:
-                    hessians = self.shift_hessians(grads, y)
-            y.pos = y.pos + dr
-            self.last_shift_iterations += 1
-        self.shift_iterations_total = getattr(self, "shift_iterations_total", 0) + self.last_shift_iterations
-        if sh.correct and grads is not None:
-            d = y.pos - pos_old  # never wrapped in between: no periodic jump
-            du = np.column_stack([np.einsum("ij,ij->i", grads[0], d), np.einsum("ij,ij->i", grads[1], d)])
-            dq = np.einsum("ij,ij->i", grads[2], d) if y.q is not None else None
-            if getattr(sh, "taylor_order", 1) == 2:
-                second = [0.5 * np.einsum("ij,ijk,ik->i", d, H, d) for H in hessians]
-                du += np.column_stack(second[:2])
-                if y.q is not None:
-                    dq += second[2]
-            if self.momentum_projection:
-                du -= (self.mass @ du) / self.mass.sum()
-            y.vel = y.vel + du
-            if y.q is not None:
-                y.q = y.q + dq
-
-    def count_pairs(self):
-        """Number of (i, j) pairs inside the kernel support (for ns-per-pair figures)."""
-        pos_all = self._extended(self.state)[0]
-        nb = self.nbr
-        total = 0
-        for i in range(self.n):
-            js = nb[i, : self.count[i]]
-            d = pos_all[i] - pos_all[js]
-            for a in range(2):
-                if self.lengths[a] > 0:
-                    d[:, a] -= self.lengths[a] * np.round(d[:, a] / self.lengths[a])
-            total += int(np.count_nonzero((d**2).sum(1) < self.radius**2))
-        return total
 
     # ---------------------------------------------------------------- diagnostics
-    def diagnostics(self):
-        """Energies, powers and momenta of the current state (docs/schemes.md, "Energy")."""
-        y = self.state
-        rho, vol, p = self.fields(y)
-        m = self.mass
-        d = self.derivatives(y)
-        ek = 0.5 * float(np.sum(m * np.einsum("ij,ij->i", y.vel, y.vel)))
-        ec = float(np.sum(m * self.eos.internal_energy(rho)))
-        bf = self.body_force
-        if isinstance(bf, Gravity):
-            ep = float(np.sum(m * bf.g * y.pos[:, 1]))
-        elif isinstance(bf, CentralForce):
-            ep = float(np.sum(0.5 * m * bf.omega**2 * np.einsum("ij,ij->i", y.pos, y.pos)))
-        else:
-            ep = 0.0
-        return {
-            "kinetic_energy": ek,
-            "internal_energy": ec,
-            "potential_energy": ep,
-            "viscous_dissipated_energy": y.e_visc,
-            "diffusion_dissipated_energy": y.e_diff,
-            "viscous_power": d.visc_power,
-            "diffusion_power": d.diff_power,
-            "linear_momentum_x": float(np.sum(m * y.vel[:, 0])),
-            "linear_momentum_y": float(np.sum(m * y.vel[:, 1])),
-            "angular_momentum": float(np.sum(m * (y.pos[:, 0] * y.vel[:, 1] - y.pos[:, 1] * y.vel[:, 0]))),
-            "max_speed": float(np.sqrt(np.max(np.einsum("ij,ij->i", y.vel, y.vel)))),
-            "min_density": float(rho.min()),
-            "max_density": float(rho.max()),
-        }
 
     def current_fields(self):
         """Particle fields of the current state, in the original particle order."""
@@ -940,172 +651,5 @@ class Simulation:
                 "pressure": p[inv], "mass": self.mass[inv]}
 
     # ---------------------------------------------------------------- checkpoints
-    def save_checkpoint(self, path, extra=None):
-        """Everything the time loop needs to continue bit for bit (state, masses, particle
-        order, neighbour list and ghost sources), written atomically (temp file + rename)."""
-        import json
-        import os
-        import tempfile
 
-        y = self.state
-        arrays = {"pos": y.pos, "vel": y.vel, "mass": self.mass, "ids": self.ids, "nbr": self.nbr,
-                  "count": self.count, "pos_at_build": self._pos_at_build}
-        if y.q is not None:
-            arrays["q"] = y.q
-        if self._grad_rho_lagged is not None:
-            arrays["grad_rho_lagged"] = self._grad_rho_lagged
-        for k, idx in enumerate(self._ghost_sources):
-            arrays[f"ghost_sources_{k}"] = idx
-        d = self._integrator_cache.get("d")
-        if d is not None:
-            arrays["cache_acc"] = d.acc
-            if d.dq is not None:
-                arrays["cache_dq"] = d.dq
-        cache_powers = (d.visc_power, d.diff_power) if d is not None else None
-        meta = {"time": self.time, "step_count": self.step_count, "dt": self.dt, "e_visc": y.e_visc,
-                "cache_powers": cache_powers,
-                "e_diff": y.e_diff, "n_ghost_walls": len(self._ghost_sources), "n": self.n,
-                "scheme": self.scheme.name, "n_rebuilds": self.n_rebuilds,
-                # the reordering schedule: a resumed run must reorder at the same steps
-                "rebuilds_at_reorder": self._rebuilds_at_reorder, "extra": extra or {}}
-        path = os.fspath(path)
-        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp.npz")
-        os.close(fd)
-        np.savez(tmp, meta=np.array(json.dumps(meta)), **arrays)
-        os.replace(tmp, path)
 
-    def load_checkpoint(self, path):
-        """Restore a checkpoint of the same configuration; returns its ``extra`` payload."""
-        import json
-
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            if meta["n"] != self.n or meta["scheme"] != self.scheme.name:
-                raise ValueError(f"checkpoint {path}: made by a different configuration "
-                                 f"(n={meta['n']}, scheme {meta['scheme']})")
-            if meta["dt"] != self.dt:  # the step is the configuration's: never the checkpoint's
-                raise ValueError(f"checkpoint {path}: made with the time step {meta['dt']!r}, this "
-                                 f"configuration's is {self.dt!r} (a different configuration, or a "
-                                 f"checkpoint from before output times stopped changing the step)")
-            q = z["q"].copy() if "q" in z else None
-            self.state = OdeState(z["pos"].copy(), z["vel"].copy(), q, meta["e_visc"], meta["e_diff"])
-            self.mass = z["mass"].copy()
-            self.ids = z["ids"].copy()
-            self.nbr = z["nbr"].copy()
-            self.count = z["count"].copy()
-            self._max_nbr = self.nbr.shape[1]
-            self._pos_at_build = z["pos_at_build"].copy()
-            self._ghost_sources = [z[f"ghost_sources_{k}"].copy() for k in range(meta["n_ghost_walls"])]
-            self._grad_rho_lagged = z["grad_rho_lagged"].copy() if "grad_rho_lagged" in z else None
-            self._integrator_cache = {}
-            if meta.get("cache_powers") is not None:
-                self._integrator_cache["d"] = Derivatives(
-                    z["cache_acc"].copy(), z["cache_dq"].copy() if "cache_dq" in z else None,
-                    *meta["cache_powers"])
-        self.time, self.step_count = meta["time"], meta["step_count"]
-        self.n_rebuilds = meta["n_rebuilds"]
-        self._rebuilds_at_reorder = meta.get("rebuilds_at_reorder", 0)
-        return meta["extra"]
-
-    def output_plan(self, t_end, n_outputs):
-        """The steps of a run to ``t_end`` with ``n_outputs`` output intervals, from ``self.dt``
-        alone (docs/output_timing.md): ``(n_full, last_dt, output_steps)``. The run takes
-        ``n_full`` steps of ``dt`` and, when ``t_end`` is not a whole number of steps, one last
-        partial step of ``last_dt < dt`` that ends at ``t_end`` exactly; it is the same for
-        every ``n_outputs``. Output ``k`` (requested at ``k t_end / n_outputs``) is taken at the
-        step end nearest that time (``output_steps[k]``, a step index; the last is ``t_end``);
-        the recorded time is that step's. Refuses, before any work, output intervals shorter
-        than ``dt`` (two outputs would share a step) and more than ``MAX_RUN_STEPS`` steps."""
-        import numbers
-
-        t_end = _real("t_end", t_end, "a finite end time > 0")
-        if not t_end > 0:
-            raise ValueError(f"t_end: must be finite and > 0, got {t_end!r}")
-        if isinstance(n_outputs, (bool, np.bool_)) or not isinstance(n_outputs, numbers.Integral) or n_outputs < 1:
-            raise ValueError(f"n_outputs: expected an integer >= 1 (output intervals), got {n_outputs!r}")
-        n_outputs = int(n_outputs)
-        dt = self.dt
-        ratio = t_end / dt
-        if not ratio <= MAX_RUN_STEPS:
-            raise ValueError(f"dt: {dt:.3g} needs {ratio:.3g} steps to reach t_end {t_end:g}, more than the "
-                             f"{MAX_RUN_STEPS:,} steps Simulation.run accepts; raise dt or lower t_end")
-        n_full = math.floor(ratio)
-        last_dt = t_end - n_full * dt
-        if last_dt <= SNAP_FRACTION * dt:  # t_end is a whole number of steps up to round-off
-            last_dt = 0.0
-        n_steps = n_full + (1 if last_dt > 0.0 else 0)
-        if n_steps < 1:  # t_end within round-off of 0 steps: one partial step
-            n_full, last_dt, n_steps = 0, t_end, 1
-
-        def step_time(j):
-            return t_end if j == n_steps else j * dt
-
-        steps = [0]
-        for k in range(1, n_outputs):
-            target = k * t_end / n_outputs
-            j = min(math.floor(target / dt), n_steps)
-            if j + 1 <= n_steps and abs(step_time(j + 1) - target) < abs(target - step_time(j)):
-                j += 1  # the nearer step end (ties: the earlier one)
-            steps.append(j)
-        steps.append(n_steps)
-        if any(b <= a for a, b in zip(steps, steps[1:])):
-            most = max(1, math.floor(ratio * (1 + 1e-9)))
-            raise ValueError(f"n_outputs: {n_outputs} outputs over t_end {t_end:g} are {t_end / n_outputs:.3g} "
-                             f"apart, less than the time step {dt:.3g}; at most {most} (outputs never change "
-                             f"the time step)")
-        return n_full, last_dt, steps
-
-    def run(self, t_end, n_outputs=50, observer=None, progress=None, checkpoint=None):
-        """Step to ``t_end``; record diagnostics (and ``observer(sim) -> dict``) at time 0 and at
-        the ``n_outputs`` step ends nearest the equally spaced times ``k t_end / n_outputs``
-        (``output_plan``; the last is ``t_end`` exactly). The time step is ``self.dt`` (physics
-        and CFL only): asking for more or fewer outputs never changes the trajectory. With
-        ``checkpoint`` (a path), the state is saved at every output and a run finding that file
-        resumes from it bit for bit. Returns ``(times, records)``, ``times`` the recorded ones."""
-        import os
-
-        n_full, last_dt, output_steps = self.output_plan(t_end, n_outputs)
-        t_end = float(t_end)
-        n_steps = output_steps[-1]
-        at_output = set(output_steps[1:])
-        plan = {"t_end": t_end, "n_outputs": int(n_outputs)}
-        records = []
-        times = []
-        # kept on the object so that a caller catching SimulationUnstable has the series so far
-        self.partial_times, self.partial_records = times, records
-
-        def record():
-            r = self.diagnostics()
-            if observer is not None:
-                r.update(observer(self))
-            records.append(r)
-            times.append(self.time)
-
-        if checkpoint is not None and os.path.exists(checkpoint):
-            extra = self.load_checkpoint(checkpoint)
-            made = extra.get("plan")
-            if made is not None and made != plan:
-                raise ValueError(f"checkpoint {checkpoint}: made by a run to t_end {made['t_end']:g} with "
-                                 f"{made['n_outputs']} outputs, not t_end {t_end:g} with {int(n_outputs)}")
-            times.extend(extra["times"])
-            records.extend(extra["records"])
-        else:
-            record()
-        t0 = time.perf_counter()
-        for s in range(self.step_count, n_steps):
-            if s < n_full:
-                self.step()
-            else:  # the last, partial step to t_end (the same whatever the outputs)
-                self.step(last_dt)
-            if s + 1 == n_steps:
-                self.time = t_end  # not n_full dt + last_dt, which may differ in the last bit
-            if s + 1 in at_output:
-                record()
-                if checkpoint is not None:
-                    self.save_checkpoint(checkpoint, {"times": list(times), "records": list(records),
-                                                      "plan": plan})
-            if progress is not None:
-                progress(s + 1, n_steps, self.time)
-        self.wall_time = time.perf_counter() - t0
-        self.n_steps = n_steps
-        return np.array(times), records
