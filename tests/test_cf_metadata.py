@@ -123,7 +123,8 @@ def test_stability_dataset_is_cf(tmp_path):
 
 
 def test_workprecision_datasets_are_cf(tmp_path):
-    from sphverify.bench.workprecision import disabled_physics_cost, run_workprecision
+    from sphverify.bench.physics_cost import disabled_physics_cost
+    from sphverify.bench.workprecision import run_workprecision
 
     ds = run_workprecision(cases=("taylor-green",), schemes=("5",), resolutions={"taylor-green": (12,)},
                            hdxs=(1.5,), options=dict(viscosity="mg", integrator="rk4", diffusion="none"),

@@ -7,15 +7,16 @@ from solver import pairloop
 from sphverify.frontier import pareto_front
 from sphverify.config import ConfigError
 from sphverify.io import read_dataset
-from sphverify.bench.workprecision import (
-    QUICK,
+from sphverify.bench.physics_cost import (
     _minimal_args,
     _taylor_green_sim,
-    cheapest_for_target,
-    cli_main,
     minimal_scheme5_pair_forces,
     minimal_scheme5_pair_forces_kernel_guard,
-
+)
+from sphverify.bench.workprecision import (
+    QUICK,
+    cheapest_for_target,
+    cli_main,
     plot_workprecision,
     run_workprecision,
 )
@@ -119,7 +120,7 @@ def test_disabled_physics_costs_nothing():
     """Timing claims (noisy on a shared machine, hence verify-only and min-based): a term
     compiled in with a zero coefficient costs more than compiling it out, and the compiled-out
     build's pair loop is within 5 % of the hand-stripped loop with the kernel's q < 2 test."""
-    from sphverify.bench.workprecision import PHYSICS_BUILDS, disabled_physics_cost
+    from sphverify.bench.physics_cost import PHYSICS_BUILDS, disabled_physics_cost
 
     ds = disabled_physics_cost(resolution=100, hdx=1.3, repeats=31, sample_s=0.05, progress=None)
     label = {b[1]: k for k, b in enumerate(PHYSICS_BUILDS)}
