@@ -18,6 +18,8 @@ from typing import ClassVar
 
 from numba import njit
 
+from solver.density import DENSITY_MODELS
+
 # --------------------------------------------------------------------------------------------
 # Momentum pair coefficients: du_i/dt += c_ij grad_i W_ij  (docs/schemes.md, "The five schemes")
 
@@ -90,11 +92,14 @@ class Scheme:
     corrected: bool = False  # first-order kernel-gradient correction L_i grad_i W_ij by default
 
     @property
+    def density(self):
+        """The density model object (``solver.density``): initial masses, fields of a state."""
+        return DENSITY_MODELS[self.density_model]
+
+    @property
     def evolved(self):
         """The time-evolved density-like variable: 'rho', 'volume' or None."""
-        return {"continuity": "rho", "volume-evolved": "volume", "volume-shepard": "volume"}.get(
-            self.density_model
-        )
+        return self.density.evolved
 
 
 SCHEMES: dict[str, Scheme] = {

@@ -358,20 +358,7 @@ class Simulation(TimeLoop, HealthChecks, ParticleShifting, Checkpoints):
         self._build_neighbours(pos)
         n = pos.shape[0]
         self.n = n
-        model = self.scheme.density_model
-        if model in ("volume-summation", "volume-evolved", "volume-shepard"):
-            inv = np.empty(n)
-            pos_all = pos if self.walls is None else self.walls.extend_positions(self._ghost_sources, pos)
-            self.rhs.kernel_sums(pos_all, np.ones(len(pos_all)), self.nbr, self.count, self.lengths, self.par, n, inv)
-            vol_sum = 1.0 / inv
-            self.mass = rho0 * vol_sum
-            q = vol_sum.copy() if model != "volume-summation" else None
-        elif model == "summation":
-            self.mass = rho0 * vol0 if self.mass_init == "plain" else self._volume_matrix_masses(pos, rho0)
-            q = None
-        else:  # continuity
-            self.mass = rho0 * vol0
-            q = rho0.copy()
+        self.mass, q = self.scheme.density.initial(self, pos, rho0, vol0)  # the scheme's density model
         self.state = OdeState(pos, vel, q)
         self._integrator_cache = {}  # derivatives an integrator carries between steps (FSAL)
         self.time = 0.0
@@ -466,31 +453,7 @@ class Simulation(TimeLoop, HealthChecks, ParticleShifting, Checkpoints):
     def _fluid_fields(self, y: OdeState, pos_all, mass_all):
         """Density, volume and pressure of the fluid particles by the scheme's model."""
         n, R = self.n, self.rhs
-        m = self.mass
-        model = self.scheme.density_model
-        if model == "continuity":
-            rho = y.q
-            vol = m / rho
-        elif model == "summation":
-            rho = np.empty(n)
-            R.kernel_sums(pos_all, mass_all, self.nbr, self.count, self.lengths, self.par, n, rho)
-            vol = m / rho
-        elif model == "volume-summation":
-            inv = np.empty(n)
-            R.kernel_sums(pos_all, np.ones(len(pos_all)), self.nbr, self.count, self.lengths, self.par, n, inv)
-            vol = 1.0 / inv
-            rho = m / vol
-        elif model == "volume-evolved":
-            vol = y.q
-            rho = m / vol
-        else:  # volume-shepard
-            vol = y.q
-            vol_all = vol if self.walls is None else self.walls.extend_copy(self._ghost_sources, vol)
-            num = np.empty(n)
-            den = np.empty(n)
-            R.kernel_sums(pos_all, mass_all, self.nbr, self.count, self.lengths, self.par, n, num)
-            R.kernel_sums(pos_all, vol_all, self.nbr, self.count, self.lengths, self.par, n, den)
-            rho = num / den
+        rho, vol = self.scheme.density.fields(self, y, pos_all, mass_all)  # the scheme's density model
         p = np.empty(n)
         R.pressures(rho, self.eos.rho0, self.eos.c0, self.eos.background_pressure, n, p)
         return rho, vol, p

@@ -125,11 +125,6 @@ def _error_of(ds, case_name):
     return float(np.max(v)) if kind == "max" else float(v[-1])
 
 
-# pair-loop passes of one right-hand side besides the force loop, by density model: kernel sums
-# for the density (1) or for numerator and denominator of the Shepard density (2)
-_EXTRA_PAIR_PASSES = {"summation": 1, "volume-summation": 1, "volume-shepard": 2}
-
-
 def _pairs_at_start(case, cfg):
     """(pair visits of one right-hand side, pair visits of one step's shifting, particles) of the
     run ``cfg`` at t = 0: the load-independent cost of one RHS = pairs inside the kernel support
@@ -138,7 +133,8 @@ def _pairs_at_start(case, cfg):
     from sphverify.runner import build_simulation
 
     sim = build_simulation(case, cfg.replace(case, threads=1))
-    passes = 1 + _EXTRA_PAIR_PASSES.get(sim.scheme.density_model, 0)
+    # pair-loop passes of one right-hand side besides the force loop (the density model's kernel sums)
+    passes = 1 + sim.scheme.density.extra_pair_passes
     passes += int(sim.diffusion is not None and bool(getattr(sim.diffusion, "renormalised", False)))
     pairs = sim.count_pairs()
     # shifting: one pass over the pairs per iteration per step (plus, with the Taylor
