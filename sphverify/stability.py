@@ -66,7 +66,12 @@ import xarray as xr
 
 from solver.integrators import INTEGRATORS
 from solver.physics import SCHEMES
-from sphverify.config import DIFFUSION_CHOICES, VISCOSITY_CHOICES, ConfigError
+from sphverify.cases import builtin_cases, load_case
+from sphverify.cases.base import checked_setup
+from sphverify.config import DIFFUSION_CHOICES, VISCOSITY_CHOICES, ConfigError, RunConfig
+from sphverify.io import atomic_savefig, write_dataset
+from sphverify.provenance import provenance
+from sphverify.runner import run_case
 
 CLI_NAME = "stability"
 
@@ -97,8 +102,6 @@ class StabilityCase:
 def _case_settings() -> dict:
     """The probe of every built-in case that declares one (``Case.stability_probe``: small
     resolution and short t_end, so one probe costs ~0.1-1 s)."""
-    from sphverify.cases import builtin_cases, load_case
-
     out = {}
     for name in builtin_cases():
         case = load_case(name)
@@ -208,14 +211,9 @@ def judge(ds: xr.Dataset, setting: StabilityCase, scale: float, t_end: float) ->
 def probe_run(case, options: dict, setting: StabilityCase):
     """Run once and judge it: ``(stable, reason, info)``. Exceptions other than a bad
     configuration count as unstable (a state going bad can fail inside the solver)."""
-    from sphverify.config import RunConfig
-    from sphverify.runner import run_case
-
     cfg = RunConfig.build(case, **options)  # a ConfigError is the caller's mistake: propagate
     # outputs fall on steps, so the solver shrinks dt to t_end / (n_outputs * steps_per_output):
     # keep >= MIN_STEPS_PER_OUTPUT steps per output so that dt stays within 5 % of cfl h / c0
-    from sphverify.cases.base import checked_setup
-
     setup = checked_setup(case, cfg)
     n_acoustic = math.ceil(cfg.t_end / (cfg.resolved()["cfl"] * setup.h / setup.c0))
     n_out = max(1, min(cfg.n_outputs, n_acoustic // MIN_STEPS_PER_OUTPUT))
@@ -268,9 +266,6 @@ def run_stability(cases=DEFAULT_CASES, schemes=tuple(SCHEMES), integrators=tuple
     ``probe`` for the per-probe records). ``case_options`` = {case: {option: value}} overrides
     the probe settings; ``out`` (a path) is rewritten atomically after every case, so an
     interrupted study keeps what it finished."""
-    from sphverify.cases import load_case
-    from sphverify.io import write_dataset
-
     cases, schemes, integrators = tuple(cases), tuple(map(str, schemes)), tuple(integrators)
     viscosities, diffusions = tuple(viscosities), tuple(diffusions)
     _check_lists(schemes, integrators, viscosities, diffusions, cases)
@@ -318,8 +313,6 @@ def run_stability(cases=DEFAULT_CASES, schemes=tuple(SCHEMES), integrators=tuple
             coords={"case": list(cases), "scheme": list(schemes), "integrator": list(integrators),
                     "viscosity": list(viscosities), "diffusion": list(diffusions), "probe": np.arange(max_probes)},
         )
-        from sphverify.provenance import provenance
-
         ds.attrs.update(
             tolerance=float(tol), cfl_min=float(cfl_min), energy_fraction=ENERGY_FRACTION,
             definition=("stable: status ok at t_end; max|energy_balance_residual| <= energy_fraction * E_scale; "
@@ -450,8 +443,6 @@ def plot_stability(ds: xr.Dataset, path) -> None:
     from pathlib import Path
 
     path = Path(path)
-    from sphverify.io import atomic_savefig
-
     atomic_savefig(fig, path, dpi=130)
     plt.close(fig)
 

@@ -33,17 +33,16 @@ import time
 import numpy as np
 import xarray as xr
 
-from sphverify.io import write_dataset
+from sphverify.cases import load_case
+from sphverify.config import ConfigError, RunConfig
+from sphverify.io import check_output, read_dataset, write_dataset
 from sphverify.provenance import provenance
+from sphverify.runner import build_simulation
 
 SHIFTED = dict(scheme="5", viscosity="mg", integrator="rk4", cfl=2.0, hdx=2.0, shifting="delta-plus")
 
 
 def _sim(resolution, threads=1, **options):
-    from sphverify.cases import load_case
-    from sphverify.config import RunConfig
-    from sphverify.runner import build_simulation
-
     case = load_case("taylor-green")
     kw = {**SHIFTED, **options}
     return build_simulation(case, RunConfig.build(case, resolution=resolution, threads=threads, **kw))
@@ -111,10 +110,6 @@ def cfl_accuracy(resolution=40, cfls=(0.5, 1.0, 2.0), t_end=2.0):
     """What the time step costs in accuracy: Taylor-Green L1 velocity error at ``t_end`` and
     CPU seconds of the run loop at each RK4 CFL number (the shifted run, no diffusion), so a
     claim made at CFL 2 has its error beside it. Returns [(cfl, steps, l1, cpu_s)]."""
-    from sphverify.cases import load_case
-    from sphverify.config import RunConfig
-    from sphverify.runner import build_simulation
-
     case = load_case("taylor-green")
     out = []
     for cfl in cfls:
@@ -201,8 +196,6 @@ def reference_cost() -> dict:
     """Timings of ``REFERENCE_RUN`` in fresh processes sharing one empty cache folder: the
     first run (cold reference), a second identical run, and ``--reference none`` (twice each
     after the first, alternating); per run the dataset's clocks and the process's CPU time."""
-    from sphverify.io import read_dataset
-
     out = {}
     with tempfile.TemporaryDirectory() as d:
         env = _fresh_cache_env(os.path.join(d, "cache"))
@@ -335,9 +328,6 @@ def table(ds) -> str:
 
 
 def main(argv=None):
-    from sphverify.config import ConfigError
-    from sphverify.io import check_output
-
     p = argparse.ArgumentParser(prog="python -m sphverify.bench.goals", description=__doc__.split("\n")[0],
                                 allow_abbrev=False)
     p.add_argument("--out", default="reports/bench/goals.nc",

@@ -42,10 +42,25 @@ from pathlib import Path
 
 import numpy as np
 
-from sphverify.config import ConfigError
+from sphverify.cases import load_case
+from sphverify.cases.taylor_green import CASE
+from sphverify.config import ConfigError, RunConfig
+from sphverify.cost import MAX_HOURS, MAX_STEPS, US_PER_SLOT_PER_RHS, allow_large_from_env, check_cost
+from sphverify.external.pysph import convert_folder
 from sphverify.external.pysph_env import (  # noqa: F401 (PYSPH_VERSION, PEER_PINS: re-exported)
-    DEFAULT_VENV, PEER_PINS, PYSPH_VERSION, PeerError, _peer_env, _python, ensure_peer)
+    DEFAULT_VENV,
+    PEER_PINS,
+    PYSPH_VERSION,
+    PeerError,
+    _peer_env,
+    _python,
+    ensure_peer,
+)
+from sphverify.external.score import score
 from sphverify.frontier import loglog_interpolate, pareto_front
+from sphverify.io import check_output, read_dataset, write_dataset
+from sphverify.provenance import provenance
+from sphverify.runargs import RUN_FLAGS, run_parser
 
 DEFAULT_WORK = Path(".cache/peer/work")
 DEFAULT_NX = (30, 40, 50)
@@ -93,8 +108,6 @@ def _timed_run(cmd, env):
 def peer_attributes(nx, re_) -> dict:
     """The particle-format attributes of a run of PySPH's Taylor-Green example: the case, its
     parameters and PySPH's units (the case's L and L/U in PySPH's, which are L = U = 1)."""
-    from sphverify.cases.taylor_green import CASE
-
     return {"case": "taylor-green", "scheme": "edac", "resolution": int(nx), "hdx": 1.0, "kernel": "quintic-spline",
             "re": float(re_), "mach": 0.1, "reference": "none",  # its c0 = 10 U
             "length_scale": PYSPH_L / CASE.L, "time_scale": (PYSPH_L / PYSPH_U) / (CASE.L / CASE.U)}
@@ -102,9 +115,6 @@ def peer_attributes(nx, re_) -> dict:
 
 def score_peer_run(run, nx, re_):
     """A PySPH Taylor-Green run (a ``ParticleRun``) scored by the case: the run dataset."""
-    from sphverify.cases import load_case
-    from sphverify.external.score import score
-
     run.attrs.update(peer_attributes(nx, re_))
     return score(run, load_case("taylor-green"))
 
@@ -156,8 +166,6 @@ PEER_C0_OVER_U = 10.0
 
 def peer_cost(nx: int, t_end: float, re_: float) -> tuple[int, float]:
     """(steps, single-thread hours) of one PySPH run at ``nx`` particles per side."""
-    from sphverify.cost import US_PER_SLOT_PER_RHS
-
     h0 = PEER_HDX * PYSPH_L / nx
     dt = min(0.25 * h0 / (PEER_C0_OVER_U + 1.0) / PYSPH_U, 0.125 * h0 * h0 / (PYSPH_U * PYSPH_L / re_))
     steps = int(math.ceil(t_end / dt))
@@ -168,8 +176,6 @@ def peer_cost(nx: int, t_end: float, re_: float) -> tuple[int, float]:
 
 def check_peer_cost(nx, t_end, re_, allow_large=False):
     """Refuse, before PySPH is installed, a peer run past cost.MAX_STEPS or MAX_HOURS."""
-    from sphverify.cost import MAX_HOURS, MAX_STEPS, allow_large_from_env
-
     if allow_large or allow_large_from_env():
         return
     for n in nx:
@@ -217,8 +223,6 @@ def parse_options(argv) -> Options:
             raise ConfigError(f"{name}: an empty path")
         if Path(value).exists() and not Path(value).is_dir():
             raise ConfigError(f"{name}: {value!r} exists and is not a folder")
-    from sphverify.io import check_output
-
     out = check_output(a.out, "--out", (".nc",), overwrite=a.overwrite)
     return Options(nx=nx, t_end=t_end, re=re_, peer_venv=Path(a.peer_venv), work=Path(a.work), ours=ours,
                    out=out, overwrite=a.overwrite, skip_warm=a.skip_warm, ours_args=tuple(ours_args))
@@ -227,10 +231,6 @@ def parse_options(argv) -> Options:
 def _check_ours(spec, t_end, re_, allow_large=False):
     """``spec`` split into arguments and checked as ``sphverify run`` checks them (the CLI's
     own parser, RunConfig and the cost limits), before PySPH is installed."""
-    from sphverify.cases import load_case
-    from sphverify.runargs import RUN_FLAGS, run_parser
-    from sphverify.config import RunConfig
-
     try:
         args = shlex.split(spec)
     except ValueError as e:
@@ -250,8 +250,6 @@ def _check_ours(spec, t_end, re_, allow_large=False):
     ns = parser.parse_args(["taylor-green", *args, "--out", "x.nc"])
     values = {k: v for k, v in vars(ns).items() if k not in RUN_FLAGS and v is not None}
     values.update(t_end=t_end, re=re_, threads=1)
-    from sphverify.cost import check_cost
-
     try:
         config = RunConfig.build(case, **values)
         check_cost(case, config, allow_large=allow_large or ns.allow_large)
@@ -299,8 +297,6 @@ def run_peer(venv: Path, nx, t_end, re_, work: Path, warm=True, log=print) -> di
     m = re.search(r"nfluid\s*=\s*(\d+),\s*dt\s*=\s*([0-9.eE+-]+)", r.stdout)
     n_fluid = int(m.group(1)) if m else -1
     compiled = "Compiling code" in text
-    from sphverify.external.pysph import convert_folder
-
     _final_output(outdir)  # PySPH wrote something
     run = convert_folder(outdir, venv=venv)
     ds = score_peer_run(run, nx, re_)
@@ -326,8 +322,6 @@ def ours_command(args, t_end, re_, out: Path):
 
 
 def run_ours(args, t_end, re_, work: Path, index: int, warm=True, log=print) -> dict:
-    from sphverify.io import read_dataset
-
     env = dict(os.environ)
     env.setdefault("SPHVERIFY_CACHE_DIR", str(Path(".cache/generated").absolute()))
     env.update(OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
@@ -411,7 +405,6 @@ def equal_error(peer, ours):
 def build_dataset(peer, ours, rows, opts: Options, version, commands, load_start, load_end):
     import xarray as xr
 
-    from sphverify.provenance import provenance
 
     pv = {f"peer_{k}": ("peer_run", np.array([p[k] for p in peer]))
           for k in ("nx", "n_particles", "n_steps", "dt", "error", "solver_s", "setup_s", "process_s", "cache_warm")}
@@ -484,8 +477,6 @@ def markdown(peer, ours, rows, load_start, load_end) -> str:
 
 
 def run(opts: Options, log=print):
-    from sphverify.io import write_dataset
-
     load_start = _load()
     version = ensure_peer(opts.peer_venv, log=log)
     opts.work.mkdir(parents=True, exist_ok=True)

@@ -29,6 +29,10 @@ import xarray as xr
 from solver.kernels import wendland_c2_dshape_over_q, wendland_c2_dshape_over_q_within_support
 from solver.specialise import specialise
 from solver.threads import busy_cores_of_others
+from sphverify.cases import load_case
+from sphverify.config import RunConfig
+from sphverify.provenance import provenance
+from sphverify.runner import build_simulation
 
 
 def load_label(before, after, busy=None) -> str:
@@ -112,9 +116,6 @@ def _taylor_green_sim(resolution, hdx, viscosity_mu=None, diffusion_delta=None):
     (compiled out), a float = MG with that mu (0 = compiled in, zero coefficient); likewise
     ``diffusion_delta`` for Antuono's diffusion."""
     from solver import AntuonoDiffusion, LinearEOS, MonaghanGingoldViscosity, Simulation, WendlandC2
-    from sphverify.cases import load_case
-    from sphverify.config import RunConfig
-
     case = load_case("taylor-green")
     cfg = RunConfig.build(case, scheme="5", viscosity="none", diffusion="none", resolution=resolution, hdx=hdx,
                           threads=1, background_pressure=1.0)
@@ -127,10 +128,6 @@ def _taylor_green_sim(resolution, hdx, viscosity_mu=None, diffusion_delta=None):
 
 
 def _hydrostatic_sim(resolution, hdx):
-    from sphverify.cases import load_case
-    from sphverify.config import RunConfig
-    from sphverify.runner import build_simulation
-
     case = load_case("hydrostatic")
     cfg = RunConfig.build(case, scheme="5", viscosity="none", diffusion="none", resolution=resolution, hdx=hdx,
                           threads=1)
@@ -182,8 +179,6 @@ def disabled_physics_cost(resolution=100, hdx=1.3, repeats=31, sample_s=0.05, pr
     fastest samples (``ratio_of_min``, ``loop_ratio_of_min``);
     ``max_rel_diff_minimal_vs_compiled_out`` compares the hand-stripped loops' acc and drho
     with the compiled-out build's (relative to their max)."""
-    from sphverify.provenance import provenance
-
     load_before = os.getloadavg()
     mu_case = 1.0 / 100.0  # Taylor-Green's default Re = 100: mu = rho0 U L / Re
     sims = {}

@@ -28,8 +28,8 @@ import numpy as np
 import xarray as xr
 
 from sphverify.cases import load_case
-from sphverify.config import RunConfig
-from sphverify.io import write_dataset
+from sphverify.config import ConfigError, RunConfig
+from sphverify.io import check_output, write_dataset
 from sphverify.provenance import provenance
 from sphverify.runner import build_simulation
 
@@ -182,8 +182,6 @@ def table(ds) -> str:
 
 
 def main(argv=None):
-    from sphverify.io import check_output
-
     p = argparse.ArgumentParser(prog="python -m sphverify.bench.throughput", description=__doc__.split("\n")[0],
                                 allow_abbrev=False)
     p.add_argument("--out", default="reports/bench/solver_bench.nc",
@@ -199,8 +197,6 @@ def main(argv=None):
                    help="instead: time one step on 1 vs 2 threads from 256 to 40000 particles (the thread policy's "
                         "measurement, solver.threads) and write it here")
     a = p.parse_args(argv)
-    from sphverify.config import ConfigError
-
     if not 1 <= a.repeats <= 100:
         raise ConfigError(f"--repeats: {a.repeats} is out of range [1, 100]")
     cores = numba.config.NUMBA_NUM_THREADS

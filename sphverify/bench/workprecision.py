@@ -45,17 +45,21 @@ import xarray as xr
 
 from solver.physics import SCHEMES
 from solver.threads import busy_cores_of_others, threads_for
-from sphverify.config import ConfigError
 from sphverify.bench.physics_cost import disabled_physics_cost, load_label, physics_cost_table
+from sphverify.cases import builtin_cases, load_case
+from sphverify.config import ConfigError, RunConfig
+from sphverify.cost import estimate_cost
 from sphverify.frontier import pareto_front
+from sphverify.io import atomic_savefig, write_dataset
+from sphverify.provenance import provenance
+from sphverify.report.style import NEUTRAL, legend_outside, series_style
+from sphverify.runner import build_simulation, run_case
 
 CLI_NAME = "workprecision"
 
 def _from_cases(attribute: str) -> dict:
     """Each built-in case's declaration of ``attribute`` (the case owns its work-precision metric
     and options; a user case declares the same to take part)."""
-    from sphverify.cases import builtin_cases, load_case
-
     out = {}
     for name in builtin_cases():
         value = getattr(load_case(name), attribute, None)
@@ -130,8 +134,6 @@ def _pairs_at_start(case, cfg):
     run ``cfg`` at t = 0: the load-independent cost of one RHS = pairs inside the kernel support
     x pair-loop passes (the force loop, the density model's kernel sums, the renormalised-
     gradient pre-pass of Antuono diffusion); of the shift, pairs x its passes per step."""
-    from sphverify.runner import build_simulation
-
     sim = build_simulation(case, cfg.replace(case, threads=1))
     # pair-loop passes of one right-hand side besides the force loop (the density model's kernel sums)
     passes = 1 + sim.scheme.density.extra_pair_passes
@@ -151,12 +153,6 @@ def run_workprecision(cases=DEFAULTS["cases"], schemes=DEFAULTS["schemes"], reso
     cases' resolutions (cells a case does not run have status "not_in_study"); per case the
     front mask ``on_front`` and the cheapest run for ``target_error`` (a float for every
     case, or {case: float}; default ``DEFAULT_TARGET``)."""
-    from sphverify.cases import load_case
-    from sphverify.config import RunConfig
-    from sphverify.cost import estimate_cost
-    from sphverify.provenance import provenance
-    from sphverify.runner import run_case
-
     cases, schemes, hdxs = tuple(cases), tuple(map(str, schemes)), tuple(float(h) for h in hdxs)
     resolutions = dict(resolutions or DEFAULTS["resolutions"])
     for c in cases:
@@ -330,11 +326,11 @@ def plot_workprecision(ds: xr.Dataset, path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import matplotlib.ticker
     from pathlib import Path
 
-    from sphverify.report.style import NEUTRAL, legend_outside, series_style
+    import matplotlib.pyplot as plt
+    import matplotlib.ticker
+
 
     cases = list(ds.case.values)
     fig, axes = plt.subplots(2, len(cases), figsize=(5.2 * len(cases) + 2.0, 8.2), squeeze=False,
@@ -389,8 +385,6 @@ def plot_workprecision(ds: xr.Dataset, path) -> None:
             if col == len(cases) - 1:  # one legend per row, outside the data
                 legend_outside(ax, fontsize=6.5)
     path = Path(path)
-    from sphverify.io import atomic_savefig
-
     atomic_savefig(fig, path, dpi=130)
     plt.close(fig)
 
@@ -418,8 +412,6 @@ def cli_main(argv: list[str]) -> int:
     p.add_argument("--only-physics-cost", action="store_true", help="skip the work-precision study")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
-    from sphverify.io import write_dataset
-
     if a.only_physics_cost and not a.physics_cost:
         raise ConfigError("--only-physics-cost: give --physics-cost FILE.nc")
     if not a.only_physics_cost and not a.out:

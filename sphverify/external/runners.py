@@ -17,16 +17,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sphverify.config import ConfigError
+from sphverify.cases import load_case
+from sphverify.config import RUN_OPTION_BY_NAME, ConfigError, Option
+from sphverify.external.pysph import execute_external, external_config, runner_parameters
+from sphverify.external.readers import read_input
+from sphverify.external.score import SCOREABLE, file_sha1, score
 
 RUNNERS = ("pysph", "files")
 
 
 def files_parameters(case) -> tuple:
     """The options of a ``runner = "files"`` study of ``case``."""
-    from sphverify.config import Option, RUN_OPTION_BY_NAME
-    from sphverify.external.score import SCOREABLE
-
     if case.name not in SCOREABLE and not getattr(case, "source_file", None):
         raise ConfigError(f"runner = \"files\": case {case.name} cannot be scored from particles; scoreable: "
                           f"{', '.join(SCOREABLE)}")
@@ -50,8 +51,6 @@ def runner_case(runner: str, case, source: str = "study", base_dir="."):
     if runner not in RUNNERS:
         raise ConfigError(f"{source}: runner: {runner!r} is not known; known: {', '.join(RUNNERS)} (leave it out "
                           "for sphverify's own solver)")
-    from sphverify.external.pysph import runner_parameters
-
     proxy = copy.deepcopy(case)
     proxy.base_parameters = tuple(case.parameters)
     try:
@@ -85,9 +84,6 @@ def files_config(case, options: dict) -> dict:
     values["input"] = str(path)
     # the outputs it holds (what the combined dataset's time grid needs) and its content hash
     # (a changed file is a changed run)
-    from sphverify.external.readers import read_input
-    from sphverify.external.score import file_sha1
-
     times = read_input(path, case=case).times
     t_end = values.get("t_end", float(times[-1]))
     values.update(t_end=float(t_end), n_outputs=max(1, int(np.sum(times <= t_end * (1 + 1e-9))) - 1),
@@ -122,8 +118,6 @@ def plan_config(case, options: dict) -> ExternalRunConfig:
     """The checked configuration of one run of a runner study."""
     if getattr(case, "runner", None) == "files":
         return ExternalRunConfig(case.name, files_config(case, options))
-    from sphverify.external.pysph import external_config
-
     return ExternalRunConfig(case.name, external_config(case, options))
 
 
@@ -131,8 +125,6 @@ def execute(task: dict):
     """One run of a runner study (the sweep's executors call this for tasks with a runner)."""
     if task.get("runner") == "files":
         return execute_files(task)
-    from sphverify.external.pysph import execute_external
-
     return execute_external(task)
 
 
@@ -141,9 +133,6 @@ def execute_files(task: dict):
     import json
     from pathlib import Path
 
-    from sphverify.cases import load_case
-    from sphverify.external.readers import read_input
-    from sphverify.external.score import score
 
     case = load_case(task["case"])
     proxy = runner_case("files", case, base_dir=task.get("study_dir", "."))

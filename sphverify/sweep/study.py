@@ -9,12 +9,15 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
+
+from sphverify.cases import load_case
+from sphverify.cases.base import checked_setup
 from sphverify.config import RUN_OPTION_BY_NAME, ConfigError, RunConfig
-from sphverify.results import (COMBINED_FILE, CONVERGENCE_FILE, LOCK_FILE, RUNS_DIR,  # noqa: F401
-                               STATUS_MISSING, STATUS_NOT_IN_STUDY)
+from sphverify.convergence import RefinementPath
+from sphverify.cost import default_outputs_within_steps, estimate_cost
+from sphverify.external.runners import plan_config, runner_case
+from sphverify.results import COMBINED_FILE, CONVERGENCE_FILE, LOCK_FILE, RUNS_DIR, STATUS_MISSING, STATUS_NOT_IN_STUDY  # noqa: F401
 from sphverify.results import STUDIES_DIR as DEFAULT_OUTPUT_ROOT
-
-
 
 try:
     import tomllib
@@ -118,8 +121,6 @@ def load_study(path, output=None) -> Study:
 def parse_study(data: dict, *, source="study", base_dir=".", default_name="study", output=None) -> Study:
     """Validate a parsed study table; every option value is type- and range-checked here, the
     combinations of options when the runs are planned (``plan_runs``)."""
-    from sphverify.cases import load_case
-
     unknown = sorted(set(data) - set(STUDY_KEYS))
     if unknown:
         raise ConfigError(f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(STUDY_KEYS)}")
@@ -132,8 +133,6 @@ def parse_study(data: dict, *, source="study", base_dir=".", default_name="study
         raise ConfigError(f"{source}: {e}") from None
     runner = _optional_string(data, "runner", source)
     if runner is not None:  # another code's runs: the runner's options (sphverify.external.runners)
-        from sphverify.external.runners import runner_case
-
         case = runner_case(runner, case, source, base_dir)
     name = _optional_string(data, "name", source) or default_name
     if not _SAFE_NAME.match(name):
@@ -328,8 +327,6 @@ def _path_tables(table, case, source) -> list[dict]:
 
 def _path_points(paths) -> list[dict]:
     """The points that paths with ``resolutions`` add to the study."""
-    from sphverify.convergence import RefinementPath
-
     points = []
     for d in paths:
         path = RefinementPath.from_dict(d)
@@ -431,8 +428,6 @@ def threads_per_run(study: Study, jobs: int, distributed: bool):
         return 1
 
     def per_run(config):
-        from sphverify.cases.base import checked_setup
-
         return threads_for(checked_setup(study.case, config).particles.n, jobs=jobs, cores=cores)
 
     return per_run
@@ -453,16 +448,12 @@ def plan_runs(study: Study, threads=None) -> list[PlannedRun]:
         names[name] = label
         try:
             if getattr(study.case, "runner", None):  # another code's run (sphverify.external.runners)
-                from sphverify.external.runners import plan_config
-
                 runs.append(PlannedRun(name=name, point=point, options=options, config=plan_config(study.case, options),
                                        case_spec=study.case_spec))
                 continue
             dt_scale = options.pop(DT_SCALE, None)
             config = RunConfig.build(study.case, **options)
             if "n_outputs" not in options:  # the default output count, capped as `sphverify run` caps it
-                from sphverify.cost import default_outputs_within_steps
-
                 config = default_outputs_within_steps(study.case, config)
                 if config.n_outputs != RunConfig.build(study.case, **options).n_outputs:
                     options["n_outputs"] = config.n_outputs
@@ -481,8 +472,6 @@ def _scaled_step(study: Study, config: RunConfig, options: dict, dt_scale: float
     """``config`` with its time step times ``dt_scale``: the CFL number scaled (the delta+
     shift, a displacement per step, scales with it, so the physics per unit time is the same);
     refused where another limit (viscous, body force) sets the step and the CFL would not move it."""
-    from sphverify.cost import estimate_cost
-
     options["cfl"] = config.resolved()["cfl"] * dt_scale
     scaled = RunConfig.build(study.case, **options)
     dt0, dt1 = estimate_cost(study.case, config).dt, estimate_cost(study.case, scaled).dt
