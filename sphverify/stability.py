@@ -64,7 +64,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import xarray as xr
 
-from solver.integrators import INTEGRATORS
+from solver import registry
 from solver.physics import SCHEMES
 from sphverify.cases import builtin_cases, load_case
 from sphverify.cases.base import checked_setup
@@ -73,6 +73,7 @@ from sphverify.io import atomic_savefig, write_dataset
 from sphverify.provenance import provenance
 from sphverify.runner import run_case
 
+INTEGRATORS = {name: e.cls for name, e in registry.integrators.items()}  # the registry's, by name
 CLI_NAME = "stability"
 
 ENERGY_FRACTION = 0.05

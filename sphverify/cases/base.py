@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from solver import registry
 from sphverify.config import ConfigError, Option
 
 
@@ -273,9 +274,7 @@ def endpoint_exponential_rate(t: np.ndarray, y: np.ndarray) -> float:
 
 def check_resolution_fits(config, length: float, name: str = "domain"):
     """The periodic length must hold more than two kernel supports (minimum-image search)."""
-    from solver.kernels import KERNELS
-
-    kernel = KERNELS[config.kernel]
+    kernel = registry.kernels[config.kernel].cls
     dx = 1.0 / config.resolution
     reach = (kernel.support + (config.skin or 0.0)) * config.hdx * dx
     if length <= 2.0 * reach:

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from solver import Box, Gravity, Particles
+from solver import Box, Gravity, Particles, registry
 from solver.walls import Wall
 from sphverify.cases.base import scales, Case, initial_density, Setup, lattice, perturb
 from sphverify.verdicts import Expectation
@@ -83,9 +83,7 @@ class HydrostaticColumn(Case):
     def validate(self, config):
         if config.eos != "linear":
             raise ConfigError("--eos: the hydrostatic reference is derived for the linear EOS; use --eos linear")
-        from solver.kernels import KERNELS
-
-        reach = (KERNELS[config.kernel].support + (config.skin or 0.0)) * config.hdx / config.resolution
+        reach = (registry.kernels[config.kernel].cls.support + (config.skin or 0.0)) * config.hdx / config.resolution
         if not config.side_walls and config.width <= 2 * reach:
             raise ConfigError(f"--width: {config.width:g} must exceed two kernel supports ({2 * reach:.3g}) "
                               "for the periodic tank; raise --resolution or --width")

@@ -40,7 +40,7 @@ import math
 
 import numpy as np
 
-from solver import Box, Gravity, Particles
+from solver import Box, Gravity, Particles, registry
 from solver.walls import Wall
 from sphverify.cases.base import scales, Case, initial_density, Setup, lattice, perturb
 from sphverify.config import ConfigError, Option
@@ -162,9 +162,7 @@ class StandingWave(Case):
     def validate(self, config):
         if config.resolution * config.depth * self.wavelength < 6:
             raise ConfigError("--resolution: fewer than 6 particles over the depth")
-        from solver.kernels import KERNELS
-
-        reach = (KERNELS[config.kernel].support + (config.skin or 0.0)) * config.hdx / config.resolution
+        reach = (registry.kernels[config.kernel].cls.support + (config.skin or 0.0)) * config.hdx / config.resolution
         if self.wavelength <= 2 * reach:
             raise ConfigError("--resolution: the wavelength must exceed two kernel supports; raise it")
 
