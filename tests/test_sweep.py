@@ -255,9 +255,31 @@ def sweep_command(study, out):
 
 
 def test_killed_sweep_resumes_without_redoing_finished_runs(tmp_path):
-    """SIGKILL once the first run file exists (the second run is then in progress, ~1 s);
-    every visible run file must be complete; the rerun keeps them and finishes the rest."""
-    path = write_study(tmp_path, TINY.replace("t_end = 0.02", "t_end = 0.2")
+    """SIGKILL while the third run is held in progress (its case's metrics wait for a file the
+    test creates only after the kill: deterministic on any machine); every visible run file must
+    be complete; the rerun keeps them and finishes the rest."""
+    release = tmp_path / "release"
+    (tmp_path / "held_case.py").write_text(textwrap.dedent(f"""
+        import pathlib
+        import time
+
+        from sphverify.cases.taylor_green import TaylorGreen
+
+        RELEASE = pathlib.Path({str(release)!r})
+
+
+        class Held(TaylorGreen):
+            name = "held-tg"
+
+            def metrics(self, sim, t, config):
+                while config.resolution > 38 and t > 0 and not RELEASE.exists():
+                    time.sleep(0.05)
+                return super().metrics(sim, t, config)
+
+
+        CASE = Held()
+        """))
+    path = write_study(tmp_path, TINY.replace('"taylor-green"', '"held_case.py"')
                        + "\n[sweep]\nresolution = [16, 36, 40]\n")
     out = tmp_path / "out"
     runs_dir = out / "runs"
@@ -265,19 +287,20 @@ def test_killed_sweep_resumes_without_redoing_finished_runs(tmp_path):
     proc = subprocess.Popen(sweep_command(path, out), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
     try:
-        while not list(runs_dir.glob("*.nc")):
+        while len(list(runs_dir.glob("*.nc"))) < 2:  # the two free runs done; the third is held
             assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "no run file after 120 s"
+            assert time.monotonic() < deadline, "no two run files after 120 s"
             time.sleep(0.01)
         os.kill(proc.pid, signal.SIGKILL)
     finally:
         proc.wait()
     assert proc.returncode == -signal.SIGKILL
     finished = sorted(runs_dir.glob("*.nc"))
-    assert 1 <= len(finished) < 3, "the sweep finished before the kill: make the runs longer"
+    assert len(finished) == 2, "the held run finished before the kill"
     for f in finished:  # nothing half-written under a run name
         assert read_dataset(f).attrs["status"] == "ok"
     mtimes = {f.name: f.stat().st_mtime_ns for f in finished}
+    release.touch()  # the resumed sweep's held run goes through
 
     resumed = subprocess.run(sweep_command(path, out), env=env, capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
