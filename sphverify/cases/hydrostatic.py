@@ -169,7 +169,7 @@ class HydrostaticColumn(Case):
 
 def hydrostatic_figure(study, runs):
     """The report's figure of this case's time series (every ok or unstable run of a study)."""
-    from sphverify.report.figures import _legend, _legend_label, _positive, _run_styles, _time_label, new_figure, tidy_log_axes
+    from sphverify.report.figures import legend as _legend, legend_label as _legend_label, positive as _positive, run_styles as _run_styles, time_label as _time_label, new_figure, tidy_log_axes
 
     fig = new_figure(f"{study.name}: hydrostatic column", "pressure error per layer (vs the weakly-compressible "
                      "hydrostatic state, / rho0 g H) and particle drift")

@@ -276,7 +276,7 @@ def upward_crossing_period(t, a, level):
 
 def drop_figure(study, runs):
     """The report's figure of this case's time series (every ok or unstable run of a study)."""
-    from sphverify.report.figures import _legend, _legend_label, _run_styles, _time_label, new_figure
+    from sphverify.report.figures import legend as _legend, legend_label as _legend_label, run_styles as _run_styles, time_label as _time_label, new_figure
 
     any_power = any("viscous_power" in ds and np.nanmax(np.abs(ds["viscous_power"].values)) > 0 for _, ds in runs)
     fig = new_figure(f"{study.name}: oscillating drop", "semi-axis against the ellipse ODE; "

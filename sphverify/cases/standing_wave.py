@@ -289,7 +289,7 @@ class StandingWave(Case):
 
 def standing_wave_figure(study, runs):
     """The report's figure of this case's time series (every ok or unstable run of a study)."""
-    from sphverify.report.figures import _legend, _legend_label, _run_styles, _time_label, new_figure, tidy_log_axes
+    from sphverify.report.figures import legend as _legend, legend_label as _legend_label, run_styles as _run_styles, time_label as _time_label, new_figure, tidy_log_axes
 
     fig = new_figure(f"{study.name}: standing wave", "wave energy and surface elevation at the antinode; "
                      "dashed: the exact linearised initial-value solution from the same start")

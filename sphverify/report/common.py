@@ -170,7 +170,7 @@ def _style():
     return matplotlib.rc_context(STYLE)
 
 
-def _positive(values) -> bool:
+def positive(values) -> bool:
     v = np.asarray(values, float)
     return bool(np.any(np.isfinite(v) & (v > 0)))
 

@@ -10,7 +10,7 @@ import xarray as xr
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from .common import MAX_SNAPSHOT_RUNS, PAGE, _json, _plain, _positive, axis_label, fmt, metric_label, new_figure, point_label
+from .common import MAX_SNAPSHOT_RUNS, PAGE, _json, _plain, positive, axis_label, fmt, metric_label, new_figure, point_label
 from .data import RunInfo, StudyData, fit_settings
 from .style import (NEUTRAL, PRESSURE_CMAP, SPEED_CMAP, legend_outside, order_text, reference_slopes, series_style,
                     unit_label)
@@ -23,7 +23,7 @@ def _case_units(study) -> dict:
     return dict(case.units) if case is not None else {}
 
 
-def _time_label(study):
+def time_label(study):
     return unit_label("time t", _case_units(study).get("time"))
 
 
@@ -228,7 +228,7 @@ def energy_figure(study: StudyData, run: RunInfo, ds: xr.Dataset):
             st = series_style(name, group="energy")
             ax1.plot(t, v - v[0], label=label, color=st["color"], ls=st["ls"], marker=marker, ms=3)
     ax1.axhline(0, color="k", lw=0.6)
-    ax1.set_xlabel(_time_label(study))
+    ax1.set_xlabel(time_label(study))
     unit = _case_units(study).get("energy")  # already "... per unit depth" in 2D
     ax1.set_ylabel(unit_label("energy change since t = 0", unit))
     ax1.set_title("energy terms")
@@ -245,7 +245,7 @@ def energy_figure(study: StudyData, run: RunInfo, ds: xr.Dataset):
         ax2.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
     else:
         ax2.text(0.5, 0.5, "no energy_balance_residual", transform=ax2.transAxes, ha="center")
-    ax2.set_xlabel(_time_label(study))
+    ax2.set_xlabel(time_label(study))
     return fig
 
 
@@ -274,7 +274,7 @@ def _runs_with_series(study: StudyData):
     return out
 
 
-def _run_styles(study, runs):
+def run_styles(study, runs):
     """A colour per run: one hue per value of the axes other than resolution, lighter for the
     coarser resolutions of that group (the finest in full colour)."""
     from matplotlib.colors import to_rgb
@@ -296,7 +296,7 @@ def _run_styles(study, runs):
     return out
 
 
-def _legend_label(study, run):
+def legend_label(study, run):
     varying = {k: v for k, v in run.point.items() if k in study.axes}
     return point_label(varying, short=True) + ("" if run.status == "ok" else f" ({run.status})")
 
@@ -311,19 +311,19 @@ def case_figures(study: StudyData) -> list[Figure]:
     return [fig if fig is not None else _generic_case_figure(study, runs)]
 
 
-def _legend(ax, n_lines):
+def legend(ax, n_lines):
     legend_outside(ax, fontsize=7.5 if n_lines > 6 else 8, ncol=2 if n_lines > 16 else 1)
 
 
 def _generic_case_figure(study, runs):
     fig = new_figure(f"{study.name}: max speed", f"case {study.case}")
     ax = fig.add_subplot()
-    for (run, ds), color in zip(runs, _run_styles(study, runs)):
+    for (run, ds), color in zip(runs, run_styles(study, runs)):
         if "max_speed" in ds:
-            ax.plot(ds["time"].values, ds["max_speed"].values, color=color, label=_legend_label(study, run))
-    ax.set_xlabel(_time_label(study))
+            ax.plot(ds["time"].values, ds["max_speed"].values, color=color, label=legend_label(study, run))
+    ax.set_xlabel(time_label(study))
     ax.set_ylabel(unit_label("max |u|", _case_units(study).get("speed")))
-    _legend(ax, len(runs))
+    legend(ax, len(runs))
     return fig
 
 
@@ -378,9 +378,9 @@ def work_precision_figure(study: StudyData, c: xr.Dataset, metric: str):
         if "resolution" in wp:
             for x, y, r in zip(wp["cost"], wp["error"], wp["resolution"]):
                 ax.annotate(fmt(r), (x, y), textcoords="offset points", xytext=(5, 4), fontsize=7, color=NEUTRAL)
-        if _positive(wp["cost"]):
+        if positive(wp["cost"]):
             ax.set_xscale("log")
-        if _positive(wp["error"]):
+        if positive(wp["error"]):
             ax.set_yscale("log")
         tidy_log_axes(ax)
         ax.set_xlabel(label)
