@@ -394,3 +394,17 @@ def validate(c: Claim) -> list[str]:
     if c.kind in ("order", "floor") and c.expected_order is None:
         problems.append(f"{c.id}: an order claim without expected_order")
     return problems
+
+
+@dataclass(frozen=True)
+class Expectation:
+    """A case's claim on one of its metrics: ``claim`` is the id of its entry in
+    ``sphverify.claims`` (statement, source, exact value, expected order or band and the
+    tolerance's origin), judged on the runs matching ``where``; runs shorter than
+    ``min_t_end`` are INCONCLUSIVE (too little signal for the metric)."""
+
+    claim: str
+    metric: str
+    where: tuple = ()  # ((option, value), ...)
+    min_t_end: float = 0.0
+    only_paths: tuple = ()  # names of the study's paths it applies to (default: all)

@@ -64,6 +64,7 @@ import pandas as pd
 import xarray as xr
 
 from sphverify.config import ConfigError
+from sphverify.frontier import pareto_front
 
 DEFAULT_ORDER_TOLERANCE = 0.2  # in order units: SPH lines scatter by ~0.1 in the asymptotic range
 DEFAULT_FLOOR_FRACTION = 0.5
@@ -670,15 +671,10 @@ def richardson_table(combined: xr.Dataset, metric: str, against: str = "resoluti
 
 
 def pareto_mask(cost, error) -> np.ndarray:
-    """True for the non-dominated points (lower cost and lower error are better)."""
-    cost, error = np.asarray(cost, float), np.asarray(error, float)
-    n = cost.size
-    mask = np.ones(n, bool)
-    for i in range(n):
-        no_worse = (cost <= cost[i]) & (error <= error[i])
-        strictly_better = (cost < cost[i]) | (error < error[i])
-        mask[i] = not np.any(no_worse & strictly_better)
-    return mask
+    """True for the non-dominated points (lower cost and lower error are better): the one
+    Pareto front of the toolkit (``sphverify.frontier.pareto_front``; non-finite points are
+    never on it)."""
+    return pareto_front(cost, error)
 
 
 def work_precision(combined: xr.Dataset, metric: str, cost: str = "run_time_s") -> pd.DataFrame:

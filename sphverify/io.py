@@ -2,7 +2,6 @@
 checks every output path gets before a command starts any work (``check_output``)."""
 from __future__ import annotations
 
-import contextlib
 import errno
 import os
 import shutil
@@ -11,7 +10,12 @@ from pathlib import Path
 
 import xarray as xr
 
+from sphverify.atomic import (  # noqa: F401 (the one atomic-write mechanism; re-exported)
+    OutputError, _pid_alive, _tmp_prefix, atomic_path, remove_stale_temporaries_of, write_atomically)
 from sphverify.config import ConfigError
+from sphverify.datahash import check_data_hash, stamp_data_hash
+from sphverify.ownership import check_name_length, check_replace, figure_metadata, is_ours
+from sphverify.ownership import record as record_ownership
 
 # attribute write_dataset stamps on every dataset: how check_output knows a file is sphverify's
 WRITTEN_BY = "written_by"
@@ -21,81 +25,17 @@ WRITTEN_BY_VALUE = "sphverify"
 OUTPUT_MARGIN_BYTES = 1 << 20
 
 
-class OutputError(ConfigError):
-    """An output path that cannot or must not be written (named, with the reason)."""
-
-
-def _tmp_prefix(path: Path) -> str:
-    # the writer's pid is in the name, so a later write can tell a dead writer's leftovers
-    # (SIGKILL mid-write) from a live concurrent writer's temporary file
-    return f".{path.name}.{os.getpid()}."
-
-
-def remove_stale_temporaries_of(path) -> list[Path]:
-    """Temporary files of interrupted writes of ``path`` (``.NAME.<pid>.*.tmp``) whose writer
-    process no longer exists; returns what was removed."""
-    path = Path(path)
-    removed = []
-    if not path.parent.is_dir():
-        return removed
-    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
-        parts = tmp.name[len(path.name) + 2:].split(".")
-        pid = int(parts[0]) if parts and parts[0].isdigit() else None
-        if pid is not None and pid != os.getpid() and _pid_alive(pid):
-            continue
-        if pid == os.getpid():
-            continue
-        tmp.unlink(missing_ok=True)
-        removed.append(tmp)
-    return removed
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-@contextlib.contextmanager
-def atomic_path(path, mode: int = 0o644):
-    """The one atomic-write mechanism: yields a temporary path in the target's folder; on
-    success it gets ``mode`` and replaces ``path`` (``os.replace``), on any error or interrupt it
-    is removed, so readers see the old file or the new one, never half of it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries_of(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_tmp_prefix(path), suffix=".tmp")
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.chmod(tmp, mode)  # mkstemp makes 0600; results are meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def atomic_write(path, data, *, record: bool = False) -> Path:
     """Write ``data`` (bytes or str) to ``path`` atomically (``atomic_path``); ``record``: then
     the sidecar record that marks it as sphverify's (``sphverify.ownership.record``)."""
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data if isinstance(data, bytes) else data.encode("utf-8"))
+    write_atomically(path, data)
     if record:
-        from sphverify.ownership import record as record_ownership
-
         record_ownership(path)
     return Path(path)
 
 
 def atomic_savefig(fig, path, **kwargs) -> Path:
     """``fig.savefig`` to ``path`` atomically; the format comes from ``path``'s suffix."""
-    from sphverify.ownership import figure_metadata
-
     kwargs.setdefault("format", Path(path).suffix.lstrip(".") or "png")
     # the provenance mark check_output recognises (sphverify.ownership)
     kwargs["metadata"] = {**figure_metadata(kwargs["format"]), **(kwargs.get("metadata") or {})}
@@ -109,7 +49,7 @@ def write_dataset(ds: xr.Dataset, path, title: str | None = None) -> Path:
     then ``os.replace``, so an interrupted write leaves either the old file or none. A write
     that fails (full disk, read-only folder) raises ``OutputError`` naming the file. Every
     dataset gets its CF-1.10 metadata here (``sphverify.cf.conform``; ``title``)."""
-    from sphverify.cf import conform
+    from sphverify.cf import conform  # lazy: sphverify.cf costs ~0.6 s to import (-X importtime)
 
     path = Path(path)
     try:
@@ -124,8 +64,6 @@ def write_dataset(ds: xr.Dataset, path, title: str | None = None) -> Path:
     ds.attrs.pop("data_sha256", None)  # a dataset read back: its old record is replaced below
     try:
         ds.to_netcdf(tmp)
-        from sphverify.integrity import stamp_data_hash
-
         ds.attrs.update(stamp_data_hash(tmp))  # read_dataset refuses the file when its values change
         os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are meant to be shared
         os.replace(tmp, path)
@@ -161,8 +99,6 @@ def read_dataset(path) -> xr.Dataset:
         first_line = str(e).strip().splitlines()[0] if str(e).strip() else ""
         raise ConfigError(f"dataset {str(path)!r} is not a readable netCDF file ({type(e).__name__}: {first_line})") from None
     from sphverify.cf import unconform
-    from sphverify.integrity import check_data_hash
-
     check_data_hash(loaded, path)  # a hand edit or damage since sphverify wrote it: refused
     return unconform(loaded)  # the case-scale units the writers gave (the file has CF units)
 
@@ -174,8 +110,6 @@ def read_dataset(path) -> xr.Dataset:
 def written_by_sphverify(path) -> bool:
     """Whether the existing file ``path`` is one sphverify wrote, by its provenance record
     (``sphverify.ownership.is_ours``: metadata or a sidecar with its hash), never by content."""
-    from sphverify.ownership import is_ours
-
     return is_ours(path)
 
 
@@ -208,8 +142,6 @@ def check_output(path, option: str, suffixes=(".nc",), *, overwrite: bool = Fals
     for src in inputs:
         if src is not None and _same_file(path, Path(src)):
             raise OutputError(f"{option}: {text!r} is also an input of this command; choose another output")
-    from sphverify.ownership import check_name_length, check_replace
-
     check_name_length(path, option)
     check_replace(path, option, overwrite=overwrite, dataset=not replace_own)
     check_writable_folder(path.parent, option, estimate_bytes)

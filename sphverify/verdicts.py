@@ -26,23 +26,11 @@ import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from sphverify.claims import Expectation  # noqa: F401  (a case's claim on a metric; the cases declare them)
+
 PASS, FAIL, INCONCLUSIVE = "PASS", "FAIL", "INCONCLUSIVE"
 NOT_RUN = "NOT RUN"  # a guard without a matching run in this folder: listed, never counted
 VERDICTS = (PASS, FAIL, INCONCLUSIVE)
-
-
-@dataclass(frozen=True)
-class Expectation:
-    """A case's claim on one of its metrics: ``claim`` is the id of its entry in
-    ``sphverify.claims`` (statement, source, exact value, expected order or band and the
-    tolerance's origin), judged on the runs matching ``where``; runs shorter than
-    ``min_t_end`` are INCONCLUSIVE (too little signal for the metric)."""
-
-    claim: str
-    metric: str
-    where: tuple = ()  # ((option, value), ...)
-    min_t_end: float = 0.0
-    only_paths: tuple = ()  # names of the study's paths it applies to (default: all)
 
 
 @dataclass

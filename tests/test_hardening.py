@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -257,11 +258,11 @@ WRITERS = [
      "study/runs/taylor-green__resolution-16.nc"),
     ("sweep convergence table", ["sweep", "TMP/tiny.toml", "--dry-run", "--output", "TMP/study"],
      "study/convergence.csv"),
-    ("bench", ["sphverify.bench", "--threads", "1", "--out", "F"], "notes.nc"),
-    ("bench crossover", ["sphverify.bench", "--threads", "1", "--crossover", "F"], "notes.nc"),
-    ("bench_goals", ["sphverify.bench_goals", "--out", "F", "--resolution", "16", "--thread-resolution", "16"],
+    ("bench", ["sphverify.bench.throughput", "--threads", "1", "--out", "F"], "notes.nc"),
+    ("bench crossover", ["sphverify.bench.throughput", "--threads", "1", "--crossover", "F"], "notes.nc"),
+    ("bench_goals", ["sphverify.bench.goals", "--out", "F", "--resolution", "16", "--thread-resolution", "16"],
      "notes.nc"),
-    ("peer", ["sphverify.peer", "--out", "F", "--skip-warm"], "notes.nc"),
+    ("peer", ["sphverify.bench.peer", "--out", "F", "--skip-warm"], "notes.nc"),
 ]
 
 
@@ -285,7 +286,7 @@ def test_every_writer_refuses_a_foreign_file_before_work(tmp_path, monkeypatch, 
     capsys.readouterr()
     if args[0].startswith("sphverify."):
         module = importlib.import_module(args[0])
-        code = module.main(args[1:]) if args[0] == "sphverify.peer" else cli.guarded_main(module.main, args[1:])
+        code = module.main(args[1:]) if args[0] == "sphverify.bench.peer" else cli.guarded_main(module.main, args[1:])
     else:
         code = cli.main(args)
     err = capsys.readouterr().err
@@ -346,7 +347,8 @@ def test_cost_estimate_matches_the_solver(case_name):
     """The estimate's particles and time step are the solver's (probe at resolution 16,
     scaled): particles within 2 %, dt within 1 %."""
     from sphverify.cases import load_case
-    from sphverify.config import RunConfig, estimate_cost
+    from sphverify.config import RunConfig
+    from sphverify.cost import estimate_cost
 
     case = load_case(case_name)
     config = RunConfig.build(case, resolution=24)
@@ -361,7 +363,8 @@ def test_cost_estimate_matches_the_solver(case_name):
 
 def test_allow_large_overrides_the_limits():
     from sphverify.cases import load_case
-    from sphverify.config import ConfigError, RunConfig, check_cost
+    from sphverify.config import ConfigError, RunConfig
+    from sphverify.cost import check_cost
 
     case = load_case("taylor-green")
     config = RunConfig.build(case, resolution=4000)
@@ -396,15 +399,36 @@ def test_run_checkpoint_and_resume_reproduce_the_run(tmp_path, capsys):
 # sweep processes
 
 
-def _slow_study(tmp_path):
-    study = tmp_path / "slow.toml"
-    # two runs that end at once and one that runs for minutes (killed by the test): 425,000
-    # RK4 steps of 256 particles (t_end 200 ended in ~20 s once the neighbour upkeep got cheaper);
-    # without the weakly-compressible reference, whose 4e6 steps to t = 2000 the cost check refuses
-    study.write_text('case = "taylor-green"\nname = "slow"\n[fixed]\nresolution = 16\nn_outputs = 2\n'
+def _held_study(tmp_path):
+    """Two runs that end at once and one held until the test releases it: its case's metrics
+    wait, from the first output after t = 0, for a file the test creates (deterministic: the
+    held run is running whenever the test signals the sweep, however fast the machine)."""
+    release = tmp_path / "release"
+    (tmp_path / "held_case.py").write_text(textwrap.dedent(f"""
+        import pathlib
+        import time
+
+        from sphverify.cases.taylor_green import TaylorGreen
+
+        RELEASE = pathlib.Path({str(release)!r})
+
+
+        class Held(TaylorGreen):
+            name = "held-tg"
+
+            def metrics(self, sim, t, config):
+                while config.t_end > 0.035 and t > 0 and not RELEASE.exists():
+                    time.sleep(0.05)
+                return super().metrics(sim, t, config)
+
+
+        CASE = Held()
+        """))
+    study = tmp_path / "held.toml"
+    study.write_text('case = "held_case.py"\nname = "held"\n[fixed]\nresolution = 16\nn_outputs = 2\n'
                      'reference = "none"\n'
-                     '[sweep]\nt_end = [0.02, 0.03, 2000.0]\n')
-    return study
+                     '[sweep]\nt_end = [0.02, 0.03, 0.04]\n')
+    return study, release
 
 
 def _children(pid):
@@ -421,14 +445,15 @@ def _start_sweep(tmp_path):
     # SIGINT at its default in the sweep: a test suite started in the background of a
     # non-interactive shell (`make test &`) inherits it ignored, as POSIX shells do for
     # background jobs, and the sweep would rightly keep ignoring it
-    p = subprocess.Popen([*SPHV, "sweep", str(_slow_study(tmp_path)), "--jobs", "2", "--output", str(out),
+    study, release = _held_study(tmp_path)
+    p = subprocess.Popen([*SPHV, "sweep", str(study), "--jobs", "2", "--output", str(out),
                           "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while time.time() < deadline and len(list((out / "runs").glob("*.nc"))) < 2:
         time.sleep(0.2)
     assert len(list((out / "runs").glob("*.nc"))) == 2, p.stderr.read() if p.poll() is not None else "timeout"
-    return p, out
+    return p, out, release
 
 
 def _wait_gone(procs, seconds=10):
@@ -440,7 +465,7 @@ def _wait_gone(procs, seconds=10):
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])  # SIGTERM: as SIGINT (test above)
 def test_sweep_workers_die_with_the_parent_and_finished_runs_are_kept(tmp_path, sig):
-    p, out = _start_sweep(tmp_path)
+    p, out, release = _start_sweep(tmp_path)
     workers = [c for c in _children(p.pid) if "python" in c.name().lower()]
     assert workers
     p.send_signal(sig)
@@ -448,6 +473,7 @@ def test_sweep_workers_die_with_the_parent_and_finished_runs_are_kept(tmp_path, 
     try:
         assert not _wait_gone(workers), "a sweep worker outlived its parent"
     finally:
+        release.touch()  # a held run that survived would end now
         for w in workers:
             with __import__("contextlib").suppress(Exception):
                 w.kill()
@@ -595,7 +621,7 @@ def test_intact_study_is_read(tiny_study, monkeypatch, capsys):
     (["--resolution", "4000"], "--resolution: 4000 is out of range [16, 400]"),
 ])
 def test_bench_goals_checks_its_options_before_the_benchmark(tmp_path, capsys, argv, fragment):
-    from sphverify import bench_goals
+    from sphverify.bench import goals as bench_goals
 
     (tmp_path / "adir.nc").mkdir()
     argv = [str(tmp_path / a[4:]) if a.startswith("TMP/") else a for a in argv]
@@ -613,7 +639,7 @@ def test_bench_goals_checks_its_options_before_the_benchmark(tmp_path, capsys, a
     (["--nx", "400", "30", "--t-end", "100"], "PySPH's run would take about 1,760,000 steps"),
 ])
 def test_peer_checks_our_and_its_runs_before_installing(tmp_path, capsys, argv, fragment):
-    from sphverify import peer
+    from sphverify.bench import peer
 
     venv = tmp_path / "venv"
     code = peer.main([*argv, "--peer-venv", str(venv), "--work", str(tmp_path / "work"),
@@ -750,7 +776,7 @@ def test_a_convergence_table_from_before_the_records_beside_its_own_study_is_the
     (["--repeat", "2"], "unrecognized arguments: --repeat 2"),
 ])
 def test_bench_checks_its_options_before_timing(tmp_path, capsys, argv, fragment):
-    from sphverify import bench
+    from sphverify.bench import throughput as bench
 
     code = cli.guarded_main(bench.main, [*argv, "--out", str(tmp_path / "b.nc")])
     err = capsys.readouterr().err

@@ -3,18 +3,20 @@
 import numpy as np
 import pytest
 
+from solver import pairloop
+from sphverify.frontier import pareto_front
 from sphverify.config import ConfigError
 from sphverify.io import read_dataset
-from sphverify.workprecision import (
-    QUICK,
+from sphverify.bench.physics_cost import (
     _minimal_args,
     _taylor_green_sim,
-    _template_loop_call,
-    cheapest_for_target,
-    cli_main,
     minimal_scheme5_pair_forces,
     minimal_scheme5_pair_forces_kernel_guard,
-    pareto_front,
+)
+from sphverify.bench.workprecision import (
+    QUICK,
+    cheapest_for_target,
+    cli_main,
     plot_workprecision,
     run_workprecision,
 )
@@ -103,7 +105,8 @@ def test_hand_stripped_loops_compute_what_the_compiled_out_build_computes():
     sim = _taylor_green_sim(20, 1.3)
     sim.state.pos[:] += np.random.default_rng(0).uniform(-0.1, 0.1, sim.state.pos.shape) / 20
     sim.state.q[:] *= 1 + 1e-3 * np.random.default_rng(1).standard_normal(sim.n)
-    acc, dq = (a.copy() for a in _template_loop_call(sim)())
+    terms = pairloop.pair_terms(sim)  # the build's compiled pair loop, through its public helper
+    acc, dq = terms.acc, terms.dq
     assert np.abs(dq).max() > 0 and np.abs(acc).max() > 0
     for loop in (minimal_scheme5_pair_forces, minimal_scheme5_pair_forces_kernel_guard):
         args = _minimal_args(sim)
@@ -117,7 +120,7 @@ def test_disabled_physics_costs_nothing():
     """Timing claims (noisy on a shared machine, hence verify-only and min-based): a term
     compiled in with a zero coefficient costs more than compiling it out, and the compiled-out
     build's pair loop is within 5 % of the hand-stripped loop with the kernel's q < 2 test."""
-    from sphverify.workprecision import PHYSICS_BUILDS, disabled_physics_cost
+    from sphverify.bench.physics_cost import PHYSICS_BUILDS, disabled_physics_cost
 
     ds = disabled_physics_cost(resolution=100, hdx=1.3, repeats=31, sample_s=0.05, progress=None)
     label = {b[1]: k for k, b in enumerate(PHYSICS_BUILDS)}

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from solver import registry
 from sphverify.config import ConfigError, Option
 
 
@@ -50,7 +51,7 @@ class Case:
     # metric name -> "error" (exact value 0), "ratio" (exact value 1) or "quantity" (exact value
     # unknown): the exact values the metric self-tests check, and where Richardson applies
     metric_kinds: dict = {}
-    # what theory or the lecture says the metrics tend to (sphverify.verdicts.Expectation): the
+    # what theory or the lecture says the metrics tend to (sphverify.claims.Expectation): the
     # verdict table checks each on the finest run of every matching line of every study
     expectations: tuple = ()
 
@@ -92,7 +93,7 @@ class Case:
 
     def reference_cost(self, config):
         """``(steps, what)`` of a reference solution the metrics march beside the run (checked
-        against the cost limits by ``sphverify.config.check_cost``), or None."""
+        against the cost limits by ``sphverify.cost.check_cost``), or None."""
         return None
 
     def setup(self, config) -> Setup:
@@ -273,9 +274,7 @@ def endpoint_exponential_rate(t: np.ndarray, y: np.ndarray) -> float:
 
 def check_resolution_fits(config, length: float, name: str = "domain"):
     """The periodic length must hold more than two kernel supports (minimum-image search)."""
-    from solver.kernels import KERNELS
-
-    kernel = KERNELS[config.kernel]
+    kernel = registry.kernels[config.kernel].cls
     dx = 1.0 / config.resolution
     reach = (kernel.support + (config.skin or 0.0)) * config.hdx * dx
     if length <= 2.0 * reach:

@@ -13,10 +13,10 @@ import math
 
 import numpy as np
 
-from solver import Box, Gravity, Particles
+from solver import Box, Gravity, Particles, registry
 from solver.walls import Wall
 from sphverify.cases.base import scales, Case, initial_density, Setup, lattice, perturb
-from sphverify.verdicts import Expectation
+from sphverify.claims import Expectation
 from sphverify.config import ConfigError, Option
 
 
@@ -77,9 +77,7 @@ class HydrostaticColumn(Case):
     def validate(self, config):
         if config.eos != "linear":
             raise ConfigError("--eos: the hydrostatic reference is derived for the linear EOS; use --eos linear")
-        from solver.kernels import KERNELS
-
-        reach = (KERNELS[config.kernel].support + (config.skin or 0.0)) * config.hdx / config.resolution
+        reach = (registry.kernels[config.kernel].cls.support + (config.skin or 0.0)) * config.hdx / config.resolution
         if not config.side_walls and config.width <= 2 * reach:
             raise ConfigError(f"--width: {config.width:g} must exceed two kernel supports ({2 * reach:.3g}) "
                               "for the periodic tank; raise --resolution or --width")
@@ -165,7 +163,7 @@ class HydrostaticColumn(Case):
 
 def hydrostatic_figure(study, runs):
     """The report's figure of this case's time series (every ok or unstable run of a study)."""
-    from sphverify.report.figures import _legend, _legend_label, _positive, _run_styles, _time_label, new_figure, tidy_log_axes
+    from sphverify.report.figures import legend as _legend, legend_label as _legend_label, positive as _positive, run_styles as _run_styles, time_label as _time_label, new_figure, tidy_log_axes
 
     fig = new_figure(f"{study.name}: hydrostatic column", "pressure error per layer (vs the weakly-compressible "
                      "hydrostatic state, / rho0 g H) and particle drift")

@@ -33,10 +33,10 @@ import math
 
 import numpy as np
 
-from solver import Box, CentralForce, Particles
+from solver import Box, CentralForce, Particles, registry
 from sphverify.cases.base import scales, Case, initial_density, Setup, lattice, perturb
 from sphverify.config import ConfigError, Option
-from sphverify.verdicts import Expectation
+from sphverify.claims import Expectation
 from sphverify.references import oscillating_drop as ode
 
 #: Energy fits need at least this many energy periods (T/2) in the run.
@@ -150,8 +150,8 @@ class OscillatingDrop(Case):
 
     @staticmethod
     def is_viscous(config) -> bool:
-        """The viscous model is the reference with a physical viscous term (MG, Morris)."""
-        return config.viscosity in ("mg", "morris")
+        """The viscous model is the reference with a material viscous term (registry trait)."""
+        return registry.is_physical_viscosity(config.viscosity)
 
     def nu(self, config) -> float:
         return config.omega * self.radius**2 / config.re
@@ -302,7 +302,7 @@ def time_rms(t, e) -> float:
 
 def drop_figure(study, runs):
     """The report's figure of this case's time series (every ok or unstable run of a study)."""
-    from sphverify.report.figures import _legend, _legend_label, _run_styles, _time_label, new_figure
+    from sphverify.report.figures import legend as _legend, legend_label as _legend_label, run_styles as _run_styles, time_label as _time_label, new_figure
 
     any_power = any("viscous_power" in ds and np.nanmax(np.abs(ds["viscous_power"].values)) > 0 for _, ds in runs)
     fig = new_figure(f"{study.name}: oscillating drop", "semi-axis against the ellipse ODE; "

@@ -40,11 +40,11 @@ import math
 
 import numpy as np
 
-from solver import Box, Gravity, Particles
+from solver import Box, Gravity, Particles, registry
 from solver.walls import Wall
 from sphverify.cases.base import scales, Case, initial_density, Setup, lattice, perturb
 from sphverify.config import ConfigError, Option
-from sphverify.verdicts import Expectation
+from sphverify.claims import Expectation
 from sphverify.references import standing_wave as ref
 
 #: The fit window ends where the exact wave energy is below this fraction of its start.
@@ -157,9 +157,7 @@ class StandingWave(Case):
     def validate(self, config):
         if config.resolution * config.depth * self.wavelength < 6:
             raise ConfigError("--resolution: fewer than 6 particles over the depth")
-        from solver.kernels import KERNELS
-
-        reach = (KERNELS[config.kernel].support + (config.skin or 0.0)) * config.hdx / config.resolution
+        reach = (registry.kernels[config.kernel].cls.support + (config.skin or 0.0)) * config.hdx / config.resolution
         if self.wavelength <= 2 * reach:
             raise ConfigError("--resolution: the wavelength must exceed two kernel supports; raise it")
 
@@ -287,7 +285,7 @@ class StandingWave(Case):
 
 def standing_wave_figure(study, runs):
     """The report's figure of this case's time series (every ok or unstable run of a study)."""
-    from sphverify.report.figures import _legend, _legend_label, _run_styles, _time_label, new_figure, tidy_log_axes
+    from sphverify.report.figures import legend as _legend, legend_label as _legend_label, run_styles as _run_styles, time_label as _time_label, new_figure, tidy_log_axes
 
     fig = new_figure(f"{study.name}: standing wave", "wave energy and surface elevation at the antinode; "
                      "dashed: the exact linearised initial-value solution from the same start")

@@ -21,7 +21,7 @@ from sphverify.cases.base import scales, Case, initial_density, Setup, check_res
 from sphverify.config import Option
 from sphverify.references import taylor_green_compressible as wc_reference
 from sphverify.references.taylor_green_compressible import reference_velocity
-from sphverify.verdicts import Expectation
+from sphverify.claims import Expectation
 
 
 class TaylorGreen(Case):
@@ -84,7 +84,7 @@ class TaylorGreen(Case):
     L = 1.0
     rho0 = 1.0
 
-    # work-precision (sphverify.workprecision): t_end 0.08, before the lattice starts to disorder
+    # work-precision (sphverify.bench.workprecision): t_end 0.08, before the lattice starts to disorder
     # (the error rises from t ~ 0.09 at h/dx 2, measured), error max over 16 outputs because the
     # acoustic transient makes the error at one instant depend on its phase (t = 0.1, h/dx 2:
     # 0.0078 at resolution 16 but 0.0176 at 24)
@@ -149,7 +149,7 @@ class TaylorGreen(Case):
     def velocity_error_l1(self, pos, vel, t, re) -> float:
         """Relative L1 vector velocity error ``sum_i |u_i - u_exact(x_i, t)| / sum_i |u_exact|``
         of particles at ``pos`` (N x 2) with velocities ``vel`` (the one formula: ``metrics``
-        and the peer benchmark, ``sphverify.peer``, both call it)."""
+        and the peer benchmark, ``sphverify.bench.peer``, both call it)."""
         ue = self.exact_velocity(pos, t, re)
         return relative_l1(vel, ue, ue)
 
@@ -218,7 +218,7 @@ def relative_l1(vel, target, exact) -> float:
 
 def taylor_green_figure(study, runs):
     """The report's figure of this case's time series (every ok or unstable run of a study)."""
-    from sphverify.report.figures import _legend, _legend_label, _run_styles, _time_label, new_figure, tidy_log_axes
+    from sphverify.report.figures import legend as _legend, legend_label as _legend_label, run_styles as _run_styles, time_label as _time_label, new_figure, tidy_log_axes
 
     fig = new_figure(f"{study.name}: Taylor-Green decay", "max speed against the exact U exp(-8 pi^2 t / Re)")
     ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)

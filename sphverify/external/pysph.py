@@ -2,7 +2,7 @@
 its own loader and scored by the case's metrics (docs/external_codes.md).
 
 * ``convert_folder(folder)``: a PySPH output folder as a ``ParticleRun`` (PySPH's
-  ``pysph.solver.utils.load`` in the venv of ``sphverify.peer``, which installs PySPH 1.0b2);
+  ``pysph.solver.utils.load`` in the venv of ``sphverify.bench.peer``, which installs PySPH 1.0b2);
 * ``run_example(case, scheme, resolution, ...)``: PySPH's ``taylor_green`` or
   ``elliptical_drop`` example with its own defaults but for the given scheme, ``--nx``, Re, final
   time and output frequency, one thread; its "Run took" is the run's cost;
@@ -24,34 +24,10 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 from sphverify.config import ConfigError, Option
-from sphverify.external.format import ParticleFormatError, ParticleRun
-
-CONVERT = r"""
-import json, re, sys, numpy as np
-from pathlib import Path
-import pysph
-from pysph.solver.utils import load
-folder, out = Path(sys.argv[1]), sys.argv[2]
-files = [p for p in folder.iterdir() if re.search(r"_(\d+)\.(npz|hdf5|h5)$", p.name)]
-files.sort(key=lambda p: int(re.search(r"_(\d+)\.(npz|hdf5|h5)$", p.name).group(1)))
-names = ("x", "y", "u", "v", "p", "rho", "m")
-frames, times, counts, dts = {k: [] for k in names}, [], [], []
-for f in files:
-    d = load(str(f))
-    arrays = d["arrays"]
-    a = arrays["fluid"] if "fluid" in arrays else next(iter(arrays.values()))
-    for k in names:
-        if k in a.properties:
-            frames[k].append(np.array(a.get(k), dtype=float, copy=True))
-    sd = d["solver_data"]
-    times.append(float(sd["t"])); counts.append(int(sd.get("count", -1))); dts.append(float(sd.get("dt", "nan")))
-np.savez(out, times=np.array(times), counts=np.array(counts), dts=np.array(dts),
-         version=np.array(pysph.__version__), files=np.array([p.name for p in files]),
-         **{k: np.stack(v) for k, v in frames.items() if len(v) == len(files) and v})
-"""
+from sphverify.external.format import ParticleFormatError, ParticleRun  # noqa: F401
+from sphverify.external.pysph_env import _env, _venv_python as _python, convert_folder, peer_venv  # noqa: F401
 
 RUN = ("import sys, importlib\nmodule, cls = sys.argv[1], sys.argv[2]\n"
        "getattr(importlib.import_module(module), cls)().run(sys.argv[3:])\n")
@@ -74,48 +50,6 @@ RUNNER_OPTIONS = (
 )
 
 
-def peer_venv() -> Path:
-    from sphverify.peer import DEFAULT_VENV
-
-    return DEFAULT_VENV
-
-
-def _python(venv):
-    return str(Path(venv).absolute() / "bin" / "python")
-
-
-def _env(venv):
-    from sphverify.peer import _peer_env
-
-    return _peer_env(Path(venv).absolute())
-
-
-def convert_folder(folder: Path, venv=None) -> ParticleRun:
-    """A PySPH output folder as a ParticleRun: PySPH's own loader in its venv (installed on
-    first use by ``sphverify.peer.ensure_peer``)."""
-    from sphverify.peer import ensure_peer
-
-    venv = Path(venv or peer_venv())
-    ensure_peer(venv, log=lambda m: None)
-    with tempfile.TemporaryDirectory(prefix="sphverify-pysph-") as tmp:
-        out = Path(tmp) / "frames.npz"
-        r = subprocess.run([_python(venv), "-c", CONVERT, str(Path(folder).absolute()), str(out)],
-                           capture_output=True, text=True, env=_env(venv))
-        if r.returncode != 0:
-            last = (r.stderr or "").strip().splitlines()
-            raise ParticleFormatError(f"{folder}: PySPH's loader failed: {last[-1] if last else 'no message'}")
-        with np.load(out) as z:
-            data = {k: z[k] for k in z.files}
-    if data["times"].size == 0:
-        raise ParticleFormatError(f"{folder}: no PySPH output files (<name>_<step>.npz or .hdf5)")
-    fields = {k: data[k] for k in ("x", "y", "u", "v", "p", "rho", "m") if k in data}
-    # who wrote the files (the code unless the command line says otherwise: PySPH's dump
-    # can hold any code's particles)
-    attrs = {"writer_code_name": "PySPH", "writer_code_version": str(data["version"]), "input_format": "pysph",
-             "n_steps": int(data["counts"][-1]), "dt": float(data["dts"][-1])}
-    return ParticleRun(times=data["times"], fields=fields, attrs=attrs, source=str(folder))
-
-
 def _fixed_dt(case: str, resolution: int, hdx: float, re_: float) -> float:
     """The example's time step (read from its source): Taylor-Green min(0.25 h/(c0 + U),
     0.125 h^2/nu), c0 = 10; the elliptical drop's first step 0.25 h/(141 + c0), c0 = 1400 (in s)."""
@@ -130,7 +64,7 @@ def run_example(case: str, scheme: str, resolution: int, t_end: float, outdir: P
                 n_outputs=10, venv=None) -> dict:
     """Run PySPH's example of ``case``; returns the cost record (solver and process seconds,
     its command). ``t_end`` in the case's units."""
-    from sphverify.peer import PeerError, ensure_peer
+    from sphverify.external.pysph_env import PeerError, ensure_peer
 
     spec = EXAMPLES[case]
     venv = Path(venv or peer_venv())

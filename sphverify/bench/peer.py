@@ -1,7 +1,7 @@
 """Benchmark against a peer code: PySPH's own Taylor-Green example (EDAC scheme) against
 sphverify's solver at equal error.
 
-    python -m sphverify.peer --nx 30 40 50 --out reports/bench/peer.nc
+    python -m sphverify.bench.peer --nx 30 40 50 --out reports/bench/peer.nc
 
 What it does, in order (all options are checked before any of it):
 
@@ -42,34 +42,26 @@ from pathlib import Path
 
 import numpy as np
 
-from sphverify.config import ConfigError
-
-PYSPH_VERSION = "1.0b2"
-# The set that builds PySPH 1.0b2 here (Python 3.11, measured 2026-12-16). PySPH 1.0b2's own
-# pyproject asks for numpy>=2 at build time and builds with Cython 3, so the older
-# "cython<3, numpy<2" recipe for PySPH 1.0a6 does not apply; these are the versions pip
-# resolved for its isolated build, pinned so that the build is repeatable, installed first and
-# then PySPH with --no-build-isolation --no-deps (the build and the run use the same numpy).
-# compyle and cyarray are PySPH's code generator and typed arrays; mako, Beaker, pytools are
-# compyle's; cyarray's generator runs during PySPH's build.
-PEER_PINS = (
-    "setuptools==84.2.1",
-    "wheel==0.48.0",
-    "packaging==26.4",
-    "Cython==3.3.2",
-    "numpy==2.4.6",
-    "mako==1.4.3",
-    "MarkupSafe==3.0.4",
-    "Beaker==1.14.1",
-    "pytools==2026.1.1",
-    "platformdirs==4.15.0",
-    "siphash24==1.9",
-    "typing-extensions==4.16.0",
-    "cyarray==1.2",
-    "compyle==0.9.1",
+from sphverify.cases import load_case
+from sphverify.cases.taylor_green import CASE
+from sphverify.config import ConfigError, RunConfig
+from sphverify.cost import MAX_HOURS, MAX_STEPS, US_PER_SLOT_PER_RHS, allow_large_from_env, check_cost
+from sphverify.external.pysph import convert_folder
+from sphverify.external.pysph_env import (  # noqa: F401 (PYSPH_VERSION, PEER_PINS: re-exported)
+    DEFAULT_VENV,
+    PEER_PINS,
+    PYSPH_VERSION,
+    PeerError,
+    _peer_env,
+    _python,
+    ensure_peer,
 )
-STAMP = "sphverify-peer-stamp.json"
-DEFAULT_VENV = Path(".cache/peer/venv")
+from sphverify.external.score import score
+from sphverify.frontier import loglog_interpolate, pareto_front
+from sphverify.io import check_output, read_dataset, write_dataset
+from sphverify.provenance import provenance
+from sphverify.runargs import RUN_FLAGS, run_parser
+
 DEFAULT_WORK = Path(".cache/peer/work")
 DEFAULT_NX = (30, 40, 50)
 # PySPH's example hard-codes L = 1, U = 1 on the box [0, L]^2 with u = -U e^{bt} cos 2pi x
@@ -109,10 +101,6 @@ def _timed_run(cmd, env):
     return r, process_s, load_before, _load()
 
 
-class PeerError(Exception):
-    """A step of the benchmark that failed (one line, with where to look)."""
-
-
 # --------------------------------------------------------------------------------------------
 # The error and the interpolation (pure functions, tested without PySPH)
 
@@ -120,8 +108,6 @@ class PeerError(Exception):
 def peer_attributes(nx, re_) -> dict:
     """The particle-format attributes of a run of PySPH's Taylor-Green example: the case, its
     parameters and PySPH's units (the case's L and L/U in PySPH's, which are L = U = 1)."""
-    from sphverify.cases.taylor_green import CASE
-
     return {"case": "taylor-green", "scheme": "edac", "resolution": int(nx), "hdx": 1.0, "kernel": "quintic-spline",
             "re": float(re_), "mach": 0.1, "reference": "none",  # its c0 = 10 U
             "length_scale": PYSPH_L / CASE.L, "time_scale": (PYSPH_L / PYSPH_U) / (CASE.L / CASE.U)}
@@ -129,36 +115,8 @@ def peer_attributes(nx, re_) -> dict:
 
 def score_peer_run(run, nx, re_):
     """A PySPH Taylor-Green run (a ``ParticleRun``) scored by the case: the run dataset."""
-    from sphverify.cases import load_case
-    from sphverify.external.score import score
-
     run.attrs.update(peer_attributes(nx, re_))
     return score(run, load_case("taylor-green"))
-
-
-def loglog_interpolate(errors, costs, target):
-    """The cost at error ``target`` on the piecewise power law through the points (given in
-    order of resolution). A pair of neighbouring points whose errors bracket ``target`` is
-    preferred (the one with the smallest error span if several do); otherwise the power law of
-    the two points nearest in error is extended. Returns ``(cost, extrapolated, (i, j))``."""
-    e = np.asarray(errors, float)
-    c = np.asarray(costs, float)
-    if e.size < 2 or e.size != c.size:
-        raise ValueError("need at least two (error, cost) points")
-    if not (np.all(e > 0) and np.all(c > 0) and target > 0):
-        raise ValueError("errors, costs and target must be positive")
-    brackets = [(i, i + 1) for i in range(e.size - 1)
-                if min(e[i], e[i + 1]) <= target <= max(e[i], e[i + 1]) and e[i] != e[i + 1]]
-    extrapolated = not brackets
-    if brackets:
-        i, j = min(brackets, key=lambda p: abs(math.log(e[p[0]] / e[p[1]])))
-    else:
-        near = np.argsort(np.abs(np.log(e) - math.log(target)), kind="stable")
-        i, j = sorted(int(k) for k in near[:2])
-        if e[i] == e[j]:
-            raise ValueError("the two nearest points have the same error")
-    slope = math.log(c[j] / c[i]) / math.log(e[j] / e[i])
-    return float(c[i] * (target / e[i]) ** slope), extrapolated, (i, j)
 
 
 # --------------------------------------------------------------------------------------------
@@ -180,7 +138,7 @@ class Options:
 
 
 def _parser():
-    p = argparse.ArgumentParser(prog="python -m sphverify.peer", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog="python -m sphverify.bench.peer", description=__doc__.split("\n\n")[0],
                                 allow_abbrev=False)
     p.add_argument("--nx", nargs="+", default=list(DEFAULT_NX), help="PySPH resolutions (particles per side; "
                    f"default {' '.join(map(str, DEFAULT_NX))}; at least two)")
@@ -200,7 +158,7 @@ def _parser():
 
 # PySPH's Taylor-Green example sets its fixed step from h0 = hdx L / nx (hdx 1), c0 = 10 U and
 # nu = U L / Re: dt = min(0.25 h0 / (c0 + U), 0.125 h0^2 / nu) (its source). Its cost per
-# particle-step is taken as ours at the same h/dx (config.US_PER_SLOT_PER_RHS, 2 RHS), an
+# particle-step is taken as ours at the same h/dx (cost.US_PER_SLOT_PER_RHS, 2 RHS), an
 # order-of-magnitude estimate that serves the limits only.
 PEER_HDX = 1.0
 PEER_C0_OVER_U = 10.0
@@ -208,8 +166,6 @@ PEER_C0_OVER_U = 10.0
 
 def peer_cost(nx: int, t_end: float, re_: float) -> tuple[int, float]:
     """(steps, single-thread hours) of one PySPH run at ``nx`` particles per side."""
-    from sphverify.config import US_PER_SLOT_PER_RHS
-
     h0 = PEER_HDX * PYSPH_L / nx
     dt = min(0.25 * h0 / (PEER_C0_OVER_U + 1.0) / PYSPH_U, 0.125 * h0 * h0 / (PYSPH_U * PYSPH_L / re_))
     steps = int(math.ceil(t_end / dt))
@@ -219,9 +175,7 @@ def peer_cost(nx: int, t_end: float, re_: float) -> tuple[int, float]:
 
 
 def check_peer_cost(nx, t_end, re_, allow_large=False):
-    """Refuse, before PySPH is installed, a peer run past config.MAX_STEPS or MAX_HOURS."""
-    from sphverify.config import MAX_HOURS, MAX_STEPS, allow_large_from_env
-
+    """Refuse, before PySPH is installed, a peer run past cost.MAX_STEPS or MAX_HOURS."""
     if allow_large or allow_large_from_env():
         return
     for n in nx:
@@ -269,8 +223,6 @@ def parse_options(argv) -> Options:
             raise ConfigError(f"{name}: an empty path")
         if Path(value).exists() and not Path(value).is_dir():
             raise ConfigError(f"{name}: {value!r} exists and is not a folder")
-    from sphverify.io import check_output
-
     out = check_output(a.out, "--out", (".nc",), overwrite=a.overwrite)
     return Options(nx=nx, t_end=t_end, re=re_, peer_venv=Path(a.peer_venv), work=Path(a.work), ours=ours,
                    out=out, overwrite=a.overwrite, skip_warm=a.skip_warm, ours_args=tuple(ours_args))
@@ -279,10 +231,6 @@ def parse_options(argv) -> Options:
 def _check_ours(spec, t_end, re_, allow_large=False):
     """``spec`` split into arguments and checked as ``sphverify run`` checks them (the CLI's
     own parser, RunConfig and the cost limits), before PySPH is installed."""
-    from sphverify.cases import load_case
-    from sphverify.cli import RUN_FLAGS, _run_parser
-    from sphverify.config import RunConfig
-
     try:
         args = shlex.split(spec)
     except ValueError as e:
@@ -293,7 +241,7 @@ def _check_ours(spec, t_end, re_, allow_large=False):
         if a.split("=")[0] in RESERVED:
             raise ConfigError(f"--ours: {spec!r}: {a.split('=')[0]} is set by the benchmark itself")
     case = load_case("taylor-green")
-    parser = _run_parser(case)
+    parser = run_parser(case)
 
     def error(message):
         raise ConfigError(f"--ours: {spec!r}: {message}")
@@ -302,8 +250,6 @@ def _check_ours(spec, t_end, re_, allow_large=False):
     ns = parser.parse_args(["taylor-green", *args, "--out", "x.nc"])
     values = {k: v for k, v in vars(ns).items() if k not in RUN_FLAGS and v is not None}
     values.update(t_end=t_end, re=re_, threads=1)
-    from sphverify.config import check_cost
-
     try:
         config = RunConfig.build(case, **values)
         check_cost(case, config, allow_large=allow_large or ns.allow_large)
@@ -314,90 +260,6 @@ def _check_ours(spec, t_end, re_, allow_large=False):
 
 # --------------------------------------------------------------------------------------------
 # The peer venv
-
-
-def _python(venv: Path) -> Path:
-    return venv / "bin" / "python"
-
-
-def _stamp_wanted() -> dict:
-    return {"pysph": PYSPH_VERSION, "pins": list(PEER_PINS),
-            "python": ".".join(map(str, sys.version_info[:2]))}
-
-
-def peer_ready(venv: Path) -> bool:
-    stamp = venv / STAMP
-    try:
-        if json.loads(stamp.read_text()) != _stamp_wanted():
-            return False
-    except (OSError, ValueError):
-        return False
-    probe = subprocess.run([str(_python(venv)), "-c", "import pysph.examples.taylor_green"],
-                           capture_output=True, env=_peer_env(venv), timeout=300)
-    return probe.returncode == 0
-
-
-def ensure_peer(venv: Path, log=print) -> str:
-    """A working PySPH venv at ``venv`` (reused when its stamp matches); returns its version."""
-    venv = venv.absolute()
-    if peer_ready(venv):
-        return PYSPH_VERSION
-    venv.parent.mkdir(parents=True, exist_ok=True)
-    install_log = venv.parent / "install.log"
-    log(f"installing PySPH {PYSPH_VERSION} into {venv} (a few minutes: Cython build); log {install_log}")
-    (venv / STAMP).unlink(missing_ok=True)
-    steps = [
-        ("creating the venv", [sys.executable, "-m", "venv", "--clear", str(venv)]),
-        ("installing the pinned build set", [str(_python(venv)), "-m", "pip", "install", "--disable-pip-version-check",
-                                             *PEER_PINS]),
-        (f"building pysph=={PYSPH_VERSION}", [str(_python(venv)), "-m", "pip", "install", "--disable-pip-version-check",
-                                              "--no-build-isolation", "--no-deps", "--no-cache-dir",
-                                              f"pysph=={PYSPH_VERSION}"]),
-    ]
-    with open(install_log, "w") as fh:
-        for what, cmd in steps:
-            fh.write(f"$ {shlex.join(cmd)}\n")
-            fh.flush()
-            r = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=_install_env())
-            if r.returncode != 0:
-                raise PeerError(f"{what} failed (exit {r.returncode}; {_pip_reason(install_log)}); see {install_log}")
-    if subprocess.run([str(_python(venv)), "-c", "import pysph.examples.taylor_green"], capture_output=True,
-                      env=_peer_env(venv)).returncode != 0:
-        raise PeerError(f"PySPH {PYSPH_VERSION} installed but its Taylor-Green example does not import; "
-                        f"see {install_log}")
-    (venv / STAMP).write_text(json.dumps(_stamp_wanted()))
-    return PYSPH_VERSION
-
-
-def _install_env():
-    env = dict(os.environ)
-    env.pop("PYTHONPATH", None)
-    env.pop("VIRTUAL_ENV", None)
-    return env
-
-
-def _pip_reason(install_log: Path) -> str:
-    """The most telling line of a failed pip run (no registry, missing version, build error)."""
-    try:
-        lines = [ln.strip() for ln in install_log.read_text(errors="replace").splitlines() if ln.strip()]
-    except OSError:
-        return "no log"
-    network = ("Failed to establish", "Network is unreachable", "Temporary failure in name resolution",
-               "Could not find a version", "No matching distribution")
-    for pattern in (*network, "ERROR:", "error:"):
-        for ln in lines:
-            if pattern in ln:
-                return ("no registry access, or the pinned version is not on it? " if pattern in network
-                        else "") + ln[:200]
-    return lines[-1][:200] if lines else "empty log"
-
-
-def _peer_env(venv: Path):
-    env = _install_env()
-    home = venv.absolute() / "home"
-    home.mkdir(parents=True, exist_ok=True)
-    env.update(HOME=str(home), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    return env
 
 
 # --------------------------------------------------------------------------------------------
@@ -435,8 +297,6 @@ def run_peer(venv: Path, nx, t_end, re_, work: Path, warm=True, log=print) -> di
     m = re.search(r"nfluid\s*=\s*(\d+),\s*dt\s*=\s*([0-9.eE+-]+)", r.stdout)
     n_fluid = int(m.group(1)) if m else -1
     compiled = "Compiling code" in text
-    from sphverify.external.pysph import convert_folder
-
     _final_output(outdir)  # PySPH wrote something
     run = convert_folder(outdir, venv=venv)
     ds = score_peer_run(run, nx, re_)
@@ -462,8 +322,6 @@ def ours_command(args, t_end, re_, out: Path):
 
 
 def run_ours(args, t_end, re_, work: Path, index: int, warm=True, log=print) -> dict:
-    from sphverify.io import read_dataset
-
     env = dict(os.environ)
     env.setdefault("SPHVERIFY_CACHE_DIR", str(Path(".cache/generated").absolute()))
     env.update(OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
@@ -519,9 +377,9 @@ def _last_line(text):
 
 
 def pareto(ours, key="solver_s"):
-    """Per our run: whether it is the cheapest of ours at its error level (no other of ours
-    has an error as small or smaller at a lower cost)."""
-    return [not any(q["error"] <= o["error"] and q[key] < o[key] for q in ours if q is not o) for o in ours]
+    """Per our run: whether it is on the Pareto front of ours (``frontier.pareto_front``:
+    no other run of ours as cheap and as accurate, one of them strictly)."""
+    return pareto_front([o[key] for o in ours], [o["error"] for o in ours]).tolist()
 
 
 def equal_error(peer, ours):
@@ -547,7 +405,6 @@ def equal_error(peer, ours):
 def build_dataset(peer, ours, rows, opts: Options, version, commands, load_start, load_end):
     import xarray as xr
 
-    from sphverify.provenance import provenance
 
     pv = {f"peer_{k}": ("peer_run", np.array([p[k] for p in peer]))
           for k in ("nx", "n_particles", "n_steps", "dt", "error", "solver_s", "setup_s", "process_s", "cache_warm")}
@@ -620,8 +477,6 @@ def markdown(peer, ours, rows, load_start, load_end) -> str:
 
 
 def run(opts: Options, log=print):
-    from sphverify.io import write_dataset
-
     load_start = _load()
     version = ensure_peer(opts.peer_venv, log=log)
     opts.work.mkdir(parents=True, exist_ok=True)
@@ -634,7 +489,7 @@ def run(opts: Options, log=print):
     load_end = _load()
     rows = equal_error(peer, ours)
     commands = {"peer": [p["command"] for p in peer], "peer_program": PEER_RUN, "ours": [o["command"] for o in ours],
-                "benchmark": shlex.join(["python", "-m", "sphverify.peer", *sys.argv[1:]])}
+                "benchmark": shlex.join(["python", "-m", "sphverify.bench.peer", *sys.argv[1:]])}
     ds = build_dataset(peer, ours, rows, opts, version, commands, load_start, load_end)
     write_dataset(ds, opts.out)
     table = markdown(peer, ours, rows, load_start, load_end)
@@ -651,13 +506,13 @@ def main(argv=None) -> int:
         opts = parse_options(sys.argv[1:] if argv is None else argv)
         run(opts, log=log)
     except (ConfigError, PeerError) as e:
-        print(f"sphverify.peer: {e}", file=sys.stderr)
+        print(f"sphverify.bench.peer: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("sphverify.peer: interrupted", file=sys.stderr)
+        print("sphverify.bench.peer: interrupted", file=sys.stderr)
         return 130
     except OSError as e:
-        print(f"sphverify.peer: {e}", file=sys.stderr)
+        print(f"sphverify.bench.peer: {e}", file=sys.stderr)
         return 2
     return 0
 
