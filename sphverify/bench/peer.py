@@ -19,7 +19,7 @@ What it does, in order (all options are checked before any of it):
    (``sphverify.external``: ``pysph.convert_folder``, ``score.score``); the error is the
    scored run's ``velocity_error_l1`` at t_end, the case's one formula.
 4. Ours runs through the sphverify CLI as a subprocess (``--ours``, one option string per
-   configuration), once short to warm Numba's cache, then measured.
+   configuration), once to warm Numba's cache and the case's reference, then measured.
 5. For each of our runs the peer's cost at the same error is found by log-log interpolation
    of the peer's (error, time) points (bracketing resolutions preferred; extrapolation is
    flagged), for solver-only and whole-process time; dataset to ``--out``, markdown table to
@@ -322,12 +322,15 @@ def ours_command(args, t_end, re_, out: Path):
 
 
 def run_ours(args, t_end, re_, work: Path, index: int, warm=True, log=print) -> dict:
-    env = dict(os.environ)
-    env.setdefault("SPHVERIFY_CACHE_DIR", str(Path(".cache/generated").absolute()))
+    env = dict(os.environ)  # the one cache folder of sphverify (SPHVERIFY_CACHE_DIR if the user set it)
     env.update(OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
     work = work.absolute()
-    if warm:  # compiles (or loads) this configuration's right-hand side into Numba's cache
-        wcmd = ours_command(args, min(t_end, 0.05), re_, work / f"ours_{index}_warm.nc")
+    if warm:
+        # the same run once before the measured one: it compiles (or loads) the configuration's
+        # right-hand side and computes the case's reference for this flow up to t_end, both
+        # cached, so the measured run costs what a user's second run of the flow costs (a
+        # shorter warm-up left the reference's march to t_end inside the measured process)
+        wcmd = ours_command(args, t_end, re_, work / f"ours_{index}_warm.nc")
         r = subprocess.run(wcmd, capture_output=True, text=True, env=env)
         if r.returncode != 0:
             raise PeerError(f"our warm-up run {shlex.join(args)} failed: {_last_line(r.stderr)}")
