@@ -72,8 +72,8 @@ PYSPH_L = 1.0
 PYSPH_U = 1.0
 # our configurations (sphverify run options; --re, --t-end, --threads, --out are set here);
 # scheme 4 has no continuity equation, so no density diffusion
-# 4 outputs (PySPH writes only the start and the end): outputs fall on whole steps, and with
-# the default 50 the step of res 44 shrank to 0.008 from 0.0091 (250 steps instead of 220)
+# 4 outputs (PySPH writes only the start and the end); the output count does not change the
+# step (outputs are taken at the nearest step), only the metrics' cost
 COMMON = "--integrator rk4 --cfl 2 --hdx 2 --shifting delta-plus --n-outputs 4"
 DEFAULT_OURS = (
     f"--scheme 5 --resolution 40 {COMMON}",
