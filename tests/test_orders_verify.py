@@ -43,7 +43,10 @@ def test_taylor_green_stalls_at_fixed_hdx2(taylor_green_paths):
 def test_taylor_green_paths_have_a_computed_verdict(taylor_green_paths):
     """Whatever the outcome, both paths are judged (five points over a factor 4)."""
     assert set(taylor_green_paths["verdict"]) <= {"PASS", "FAIL"}
-    assert (taylor_green_paths["n_used"] == 5).all()
+    # the order claim fits all five points; the floor claim (tg.fixed-hdx-floor) is judged on the
+    # local orders of all five (four of them) and fits only the range before its floor
+    assert taylor_green_paths.loc["h ~ dx^0.75", "n_used"] == 5
+    assert len(taylor_green_paths.loc["h/dx 2", "local_orders"]) == 4
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +99,9 @@ def _order_study_fixed():
     import tomllib
 
     with open(STUDIES / "taylor_green_order.toml", "rb") as f:
-        return tomllib.load(f)["fixed"]
+        fixed = tomllib.load(f)["fixed"]
+    fixed.pop("threads", None)  # _run sets one thread itself
+    return fixed
 
 
 @pytest.fixture(scope="module")
