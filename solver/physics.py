@@ -204,59 +204,51 @@ def correction_matrix(b00, b01, b10, b11):
 
 
 @dataclass(frozen=True)
-class MonaghanGingoldViscosity:
-    """Monaghan & Gingold (1983) viscous term; tends to ``mu lap u + 2 mu grad div u``."""
+class _ConstantViscosity:
+    """What the physical viscous terms with a constant ``mu`` share: the check of ``mu`` and
+    the dynamic viscosity the time-step limit reads. Not a component itself (the registry
+    holds each viscous term by its own class)."""
 
     mu: float
+
+    def __post_init__(self):
+        if not self.mu >= 0:
+            raise ValueError(f"viscosity mu must be >= 0, got {self.mu!r}")
+
+    def dynamic_viscosity(self, h, c0, rho0, dim):
+        return self.mu
+
+
+@dataclass(frozen=True)
+class MonaghanGingoldViscosity(_ConstantViscosity):
+    """Monaghan & Gingold (1983) viscous term; tends to ``mu lap u + 2 mu grad div u``."""
+
     name: ClassVar[str] = "mg"
     pair = staticmethod(monaghan_gingold_pair)
     conserves_angular_momentum: ClassVar[bool] = True
 
-    def __post_init__(self):
-        if not self.mu >= 0:
-            raise ValueError(f"viscosity mu must be >= 0, got {self.mu!r}")
-
-    def dynamic_viscosity(self, h, c0, rho0, dim):
-        return self.mu
-
 
 @dataclass(frozen=True)
-class MorrisViscosity:
+class MorrisViscosity(_ConstantViscosity):
     """Morris, Fox & Zhu (1997) viscous term; tends to ``mu lap u``; not angular-momentum
     conserving."""
 
-    mu: float
     name: ClassVar[str] = "morris"
     pair = staticmethod(morris_pair)
     conserves_angular_momentum: ClassVar[bool] = False
 
-    def __post_init__(self):
-        if not self.mu >= 0:
-            raise ValueError(f"viscosity mu must be >= 0, got {self.mu!r}")
-
-    def dynamic_viscosity(self, h, c0, rho0, dim):
-        return self.mu
-
 
 @dataclass(frozen=True)
-class EspanolRevengaViscosity:
+class EspanolRevengaViscosity(_ConstantViscosity):
     """Espanol & Revenga (2003) viscous term as the transport-velocity scheme writes it (Adami,
     Hu & Adams 2013, eq. 8; ``espanol_revenga_pair``): a Morris-type sum with the volume weight
     ``(V_i^2 + V_j^2)`` and the harmonic mean of ``eta_i = mu rho_i / rho0``; tends to
     ``mu lap u`` (docs/schemes.md, section 6). Pairwise antisymmetric (momentum conserving),
     not angular-momentum conserving."""
 
-    mu: float
     name: ClassVar[str] = "espanol-revenga"
     pair = staticmethod(espanol_revenga_pair)
     conserves_angular_momentum: ClassVar[bool] = False
-
-    def __post_init__(self):
-        if not self.mu >= 0:
-            raise ValueError(f"viscosity mu must be >= 0, got {self.mu!r}")
-
-    def dynamic_viscosity(self, h, c0, rho0, dim):
-        return self.mu
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,6 @@
 """Shared particle sets for the solver tests (small, so a cold Numba cache compiles quickly)."""
+import textwrap
+
 import numpy as np
 import pytest
 
@@ -27,3 +29,32 @@ def disc_blob(n_side=24, radius=1.0, seed=0, swirl=0.3, jitter=0.1):
 @pytest.fixture
 def blob():
     return disc_blob()
+
+
+def write_held_case(folder, hold_while: str):
+    """A Taylor-Green case file ``folder/held_case.py`` whose metrics, from the first output
+    after t = 0, wait while ``hold_while`` (an expression of ``config``) holds and the file
+    ``folder/release`` does not exist: a run held in progress until the test creates that file,
+    so a signal sent to a sweep meets it running on any machine. Returns the release path."""
+    release = folder / "release"
+    (folder / "held_case.py").write_text(textwrap.dedent(f"""
+        import pathlib
+        import time
+
+        from sphverify.cases.taylor_green import TaylorGreen
+
+        RELEASE = pathlib.Path({str(release)!r})
+
+
+        class Held(TaylorGreen):
+            name = "held-tg"
+
+            def metrics(self, sim, t, config):
+                while {hold_while} and t > 0 and not RELEASE.exists():
+                    time.sleep(0.05)
+                return super().metrics(sim, t, config)
+
+
+        CASE = Held()
+        """))
+    return release

@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 from pathlib import Path
 
@@ -19,6 +18,7 @@ import xarray as xr
 
 from sphverify import cli
 from sphverify.io import OutputError, check_output, write_dataset
+from tests.conftest import write_held_case
 
 REPO = Path(__file__).resolve().parent.parent
 SPHV = [sys.executable, "-m", "sphverify.cli"]
@@ -403,27 +403,7 @@ def _held_study(tmp_path):
     """Two runs that end at once and one held until the test releases it: its case's metrics
     wait, from the first output after t = 0, for a file the test creates (deterministic: the
     held run is running whenever the test signals the sweep, however fast the machine)."""
-    release = tmp_path / "release"
-    (tmp_path / "held_case.py").write_text(textwrap.dedent(f"""
-        import pathlib
-        import time
-
-        from sphverify.cases.taylor_green import TaylorGreen
-
-        RELEASE = pathlib.Path({str(release)!r})
-
-
-        class Held(TaylorGreen):
-            name = "held-tg"
-
-            def metrics(self, sim, t, config):
-                while config.t_end > 0.035 and t > 0 and not RELEASE.exists():
-                    time.sleep(0.05)
-                return super().metrics(sim, t, config)
-
-
-        CASE = Held()
-        """))
+    release = write_held_case(tmp_path, "config.t_end > 0.035")
     study = tmp_path / "held.toml"
     study.write_text('case = "held_case.py"\nname = "held"\n[fixed]\nresolution = 16\nn_outputs = 2\n'
                      'reference = "none"\n'

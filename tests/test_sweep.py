@@ -26,6 +26,7 @@ from sphverify.sweep import (
     run_path,
     run_study,
 )
+from tests.conftest import write_held_case
 
 REPO = Path(__file__).resolve().parent.parent
 # tiny runs (256-400 particles, 10-20 steps): the sweep machinery is under test, not the solver
@@ -258,27 +259,7 @@ def test_killed_sweep_resumes_without_redoing_finished_runs(tmp_path):
     """SIGKILL while the third run is held in progress (its case's metrics wait for a file the
     test creates only after the kill: deterministic on any machine); every visible run file must
     be complete; the rerun keeps them and finishes the rest."""
-    release = tmp_path / "release"
-    (tmp_path / "held_case.py").write_text(textwrap.dedent(f"""
-        import pathlib
-        import time
-
-        from sphverify.cases.taylor_green import TaylorGreen
-
-        RELEASE = pathlib.Path({str(release)!r})
-
-
-        class Held(TaylorGreen):
-            name = "held-tg"
-
-            def metrics(self, sim, t, config):
-                while config.resolution > 38 and t > 0 and not RELEASE.exists():
-                    time.sleep(0.05)
-                return super().metrics(sim, t, config)
-
-
-        CASE = Held()
-        """))
+    release = write_held_case(tmp_path, "config.resolution > 38")
     path = write_study(tmp_path, TINY.replace('"taylor-green"', '"held_case.py"')
                        + "\n[sweep]\nresolution = [16, 36, 40]\n")
     out = tmp_path / "out"
